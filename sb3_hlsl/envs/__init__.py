@@ -1,0 +1,61 @@
+"""Environments: CartPole-mod (single and batched), the ``BatchEnv`` interface and its Gymnasium adaptor.
+
+Importing this module registers two Gymnasium ids (guarded, so re-imports do not warn):
+
+- ``"CartPole-mod"``: the HLSL training env (45-degree angle limit, |x| <= 1000, 1000-step limit);
+- ``"CartPole-mod-eval"``: the evaluation / video variant of spec 1.2 (50 degrees, |x| <= 100,
+  2400-step limit, zoomed-out rendering for the wide track).
+
+``gym.make("sb3_hlsl:CartPole-mod")`` works in a fresh process: the ``module:`` prefix imports
+``sb3_hlsl``, which imports this module.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+
+from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.envs.batch import GymBatchEnv, make_batch_env, network_obs_indices
+from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv, cartpole_step, cartpole_terminated
+
+__all__ = [
+    "CARTPOLE_MOD_EVAL_ID",
+    "CARTPOLE_MOD_EVAL_KWARGS",
+    "CARTPOLE_MOD_ID",
+    "BatchCartPoleMod",
+    "BatchEnv",
+    "CartPoleModEnv",
+    "GymBatchEnv",
+    "cartpole_step",
+    "cartpole_terminated",
+    "make_batch_env",
+    "network_obs_indices",
+]
+
+CARTPOLE_MOD_ID = "CartPole-mod"
+CARTPOLE_MOD_EVAL_ID = "CartPole-mod-eval"
+
+#: spec 1.2: 50-degree angle limit, +-100 track; rendering shows 200 m of track with the cart drawn at
+#: 24/100 size and the pole 10x longer, so the cart stays recognisable at that zoom.
+CARTPOLE_MOD_EVAL_KWARGS = {
+    "theta_threshold_radians": math.radians(50.0),
+    "x_threshold": 100.0,
+    "world_width": 200.0,
+    "cart_scale": 0.24,
+    "pole_scale": 10.0,
+}
+
+_ENTRY_POINT = "sb3_hlsl.envs.cartpole_mod:CartPoleModEnv"
+
+if CARTPOLE_MOD_ID not in gym.registry:
+    gym.register(id=CARTPOLE_MOD_ID, entry_point=_ENTRY_POINT, max_episode_steps=1000)
+
+if CARTPOLE_MOD_EVAL_ID not in gym.registry:
+    gym.register(
+        id=CARTPOLE_MOD_EVAL_ID,
+        entry_point=_ENTRY_POINT,
+        max_episode_steps=2400,
+        kwargs=dict(CARTPOLE_MOD_EVAL_KWARGS),
+    )

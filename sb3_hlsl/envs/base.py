@@ -1,0 +1,61 @@
+"""The batched-environment interface that every HLSL sampler drives.
+
+HLSL samples on the order of 10^8 environment steps per training run. Stepping one Gymnasium env at
+a time in Python would take hours, so the samplers talk to a *batch* of B copies of the env through
+the small interface below: one call steps every copy. CartPole-mod implements it in NumPy
+(:class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`); any Discrete/Box Gymnasium env gets it
+through :class:`~sb3_hlsl.envs.batch.GymBatchEnv`.
+
+Conventions (shapes use B = ``num_envs``, D = observation size, S = state size):
+
+- observations are ``float32`` arrays of shape ``(B, D)``; a copy's observation is what the single
+  env would return;
+- ``terminated`` is a bool array ``(B,)``; a copy that ended stays where it is until it is reset or
+  its state is written (it is never stepped implicitly);
+- ``mask`` arguments are bool arrays ``(B,)`` that select the copies a call acts on; ``None`` means
+  all copies;
+- states are ``float64`` arrays ``(B, S)`` that fully determine the future of a copy, so a rollout
+  can start where another one ended.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from gymnasium import spaces
+
+
+@runtime_checkable
+class BatchEnv(Protocol):
+    """B copies of one environment, stepped together."""
+
+    #: number of copies B
+    num_envs: int
+    #: the observation space of ONE copy (a ``Box`` of shape ``(D,)``)
+    observation_space: spaces.Box
+    #: the action space of ONE copy (a ``Discrete``)
+    action_space: spaces.Discrete
+    #: which observation dimensions the networks see (e.g. ``(1, 2, 3)`` for CartPole-mod: x is dropped)
+    network_obs_indices: tuple[int, ...]
+
+    def seed(self, seed: int | None) -> None:
+        """Re-seed the generator used for resets."""
+
+    def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Reset the copies in ``mask`` (all if None); return the observations of ALL copies ``(B, D)``."""
+
+    def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Step the copies in ``mask`` with ``actions`` (int array ``(B,)``; entries outside the mask are ignored).
+
+        Returns ``(observations (B, D), terminated (B,))``; copies outside the mask report ``False``.
+        """
+
+    def get_state(self) -> np.ndarray:
+        """The full state of every copy, ``(B, S)`` float64."""
+
+    def set_state(self, states: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Write ``states`` (``(B, S)``; rows outside ``mask`` ignored) and return the observations ``(B, D)``."""
+
+    def observe(self) -> np.ndarray:
+        """The current observations of every copy ``(B, D)`` without stepping."""

@@ -1,0 +1,322 @@
+"""``BatchEnv`` over any Gymnasium env, and the factory that picks the fast path when there is one.
+
+HLSL's samplers only talk to :class:`~sb3_hlsl.envs.base.BatchEnv`. CartPole-mod has a vectorised
+NumPy implementation (:class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`); every other env with a
+``Discrete`` action space and a 1-D ``Box`` observation space is served by :class:`GymBatchEnv`, which
+holds B ordinary env instances and steps them in a Python loop (slow, but it works for any env).
+:func:`make_batch_env` chooses between the two.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+
+from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv
+
+__all__ = ["GymBatchEnv", "make_batch_env", "network_obs_indices"]
+
+EnvFactory = Callable[[], gym.Env]
+
+
+def _check_spaces(env: gym.Env) -> tuple[spaces.Discrete, spaces.Box]:
+    """HLSL's decoders output a categorical action and read a flat vector: insist on Discrete / 1-D Box."""
+    act, obs = env.action_space, env.observation_space
+    if not isinstance(act, spaces.Discrete):
+        raise TypeError(
+            f"HLSL needs a Discrete action space, but the env has action_space={act!r} "
+            f"(observation_space={obs!r})"
+        )
+    if not isinstance(obs, spaces.Box) or len(obs.shape) != 1:
+        raise TypeError(
+            f"HLSL needs a 1-D Box observation space, but the env has observation_space={obs!r} "
+            f"(action_space={act!r})"
+        )
+    return act, obs
+
+
+def network_obs_indices(env: Any) -> tuple[int, ...]:
+    """The observation dimensions HLSL's networks see for ``env`` (a Gymnasium env or a ``BatchEnv``).
+
+    Taken from a ``network_obs_indices`` attribute on the env, or on ``env.unwrapped`` (CartPole-mod
+    declares ``(1, 2, 3)``: the cart position is dropped), else all dimensions.
+    """
+    for candidate in (env, getattr(env, "unwrapped", None)):
+        if candidate is None:
+            continue
+        # Gymnasium 1.x wrappers do not forward attributes, hence the explicit look at ``unwrapped``.
+        idx = getattr(candidate, "network_obs_indices", None)
+        if idx is not None:
+            return tuple(int(i) for i in idx)
+    obs_space = env.observation_space
+    if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+        raise TypeError(f"network_obs_indices needs a 1-D Box observation space, got {obs_space!r}")
+    return tuple(range(obs_space.shape[0]))
+
+
+def _wrapper_chain(env: gym.Env) -> list[gym.Env]:
+    chain = [env]
+    while isinstance(chain[-1], gym.Wrapper):
+        chain.append(chain[-1].env)
+    return chain
+
+
+def _time_limit(env: gym.Env) -> int | None:
+    """The smallest ``TimeLimit`` in ``env``'s wrapper chain (what ends an episode first), or None."""
+    limits = [w._max_episode_steps for w in _wrapper_chain(env) if isinstance(w, gym.wrappers.TimeLimit)]
+    return min(limits) if limits else None
+
+
+class GymBatchEnv:
+    """``BatchEnv`` over B instances of a Gymnasium env (``Discrete`` actions, 1-D ``Box`` observations).
+
+    Actions are indices ``0 .. n-1``; ``Discrete(n, start=s)`` envs receive ``index + s``.
+
+    An episode of a copy *ends* when the env returns ``terminated`` OR ``truncated``: a skill rollout
+    cannot continue past a time limit either, so truncation counts as an end and is reported in the
+    ``terminated`` array. An ended copy is never stepped again until :meth:`reset` or
+    :meth:`set_state`; stepping it inside the mask reports ``terminated=True`` with an unchanged
+    observation (the same rule as :class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`).
+
+    State save/restore (:meth:`get_state` / :meth:`set_state`) works when the unwrapped env has
+    ``get_state()`` and ``set_state(state)`` methods (``set_state`` returning the observation, as
+    :class:`~sb3_hlsl.envs.cartpole_mod.CartPoleModEnv` does), or for Gymnasium's classic
+    ``CartPoleEnv`` (its observation is its ``state``). :meth:`set_state` first resets the copy, so its
+    wrappers (``TimeLimit`` counter, ``OrderEnforcing``) start a new episode, then writes the state
+    into the unwrapped env; wrappers that transform observations are therefore not supported there.
+
+    Args:
+        env_fn: a registered env id, or a zero-argument callable returning a new env instance.
+        num_envs: number of copies B.
+        seed: seed for the per-copy reset seeds (see :meth:`seed`).
+        **make_kwargs: passed to ``gym.make`` when ``env_fn`` is an id.
+    """
+
+    def __init__(
+        self,
+        env_fn: str | EnvFactory,
+        num_envs: int,
+        seed: int | None = None,
+        **make_kwargs: Any,
+    ) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if isinstance(env_fn, str):
+            env_id = env_fn
+
+            def factory() -> gym.Env:
+                return gym.make(env_id, **make_kwargs)
+
+        elif callable(env_fn):
+            if make_kwargs:
+                raise TypeError("make_kwargs are only used with an env id; bind them in the factory instead")
+            factory = env_fn
+        else:
+            raise TypeError(f"env_fn must be an env id or a callable returning an env, got {env_fn!r}")
+
+        first = factory()
+        try:
+            act, obs = _check_spaces(first)
+        except TypeError:
+            first.close()
+            raise
+        self.envs: list[gym.Env] = [first] + [factory() for _ in range(int(num_envs) - 1)]
+        self.num_envs = int(num_envs)
+        self.action_space: spaces.Discrete = act
+        self.observation_space: spaces.Box = obs
+        self.network_obs_indices: tuple[int, ...] = network_obs_indices(first)
+        self._n_actions = int(act.n)
+        self._action_start = int(act.start)
+        self._obs = np.zeros((self.num_envs, obs.shape[0]), dtype=np.float32)
+        self._ended = np.zeros(self.num_envs, dtype=bool)
+        self._valid = np.zeros(self.num_envs, dtype=bool)
+        self._pending_seeds: list[int | None] = [None] * self.num_envs
+        self.seed(seed)
+
+    def __repr__(self) -> str:
+        spec = self.envs[0].spec
+        name = spec.id if spec is not None else type(self.envs[0].unwrapped).__name__
+        return f"GymBatchEnv({name}, num_envs={self.num_envs})"
+
+    # ------------------------------------------------------------------ validation
+    def _check_mask(self, mask: np.ndarray | None) -> np.ndarray:
+        if mask is None:
+            return np.ones(self.num_envs, dtype=bool)
+        m = np.asarray(mask)
+        if m.dtype != np.bool_:
+            raise ValueError(f"mask must be a bool array of shape ({self.num_envs},), got dtype {m.dtype}")
+        if m.shape != (self.num_envs,):
+            raise ValueError(f"mask must have shape ({self.num_envs},) (one flag per copy), got {m.shape}")
+        return m
+
+    def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs},) (one action per copy), got shape {a.shape}"
+            )
+        if a.dtype.kind not in "iub":
+            raise ValueError(f"actions must be integers in 0..{self._n_actions - 1}, got dtype {a.dtype}")
+        if a.size and (a.min() < 0 or a.max() >= self._n_actions):
+            bad = a[(a < 0) | (a >= self._n_actions)]
+            raise ValueError(f"actions must be in 0..{self._n_actions - 1}, got values {np.unique(bad)[:10]}")
+        return a
+
+    def _require_valid(self, mask: np.ndarray, what: str) -> None:
+        bad = mask & ~self._valid
+        if bad.any():
+            raise RuntimeError(
+                f"{what}: copies {np.flatnonzero(bad)[:10].tolist()} have not been reset; call reset() or "
+                "set_state() first"
+            )
+
+    # ------------------------------------------------------------------ state access
+    def _state_accessors(self, env: gym.Env) -> tuple[Callable[[], np.ndarray], Callable[[np.ndarray], Any]]:
+        base = env.unwrapped
+        if callable(getattr(base, "get_state", None)) and callable(getattr(base, "set_state", None)):
+            return base.get_state, base.set_state
+        if isinstance(base, CartPoleEnv):
+
+            def get() -> np.ndarray:
+                if base.state is None:
+                    raise RuntimeError("CartPoleEnv has no state before reset()")
+                return np.array(base.state, dtype=np.float64)
+
+            def put(state: np.ndarray) -> np.ndarray:
+                base.state = np.array(state, dtype=np.float64)
+                base.steps_beyond_terminated = None
+                return np.array(base.state, dtype=np.float32)
+
+            return get, put
+        raise NotImplementedError(
+            f"{type(base).__name__} cannot save/restore its state: HLSL's get_state/set_state need the "
+            "unwrapped env to define get_state() -> np.ndarray (float vector) and set_state(state) -> "
+            "observation. Add these two methods to the env class."
+        )
+
+    # ------------------------------------------------------------------ BatchEnv interface
+    def seed(self, seed: int | None) -> None:
+        """Re-seed: the next reset of copy i uses ``env.reset(seed=s_i)``, with s_i drawn from ``seed``.
+
+        Later resets continue each env's own generator, as Gymnasium envs do. ``None`` draws fresh
+        entropy.
+        """
+        rng = np.random.default_rng(seed)
+        self._pending_seeds = [int(s) for s in rng.integers(0, 2**31 - 1, size=self.num_envs)]
+
+    def _reset_one(self, i: int) -> np.ndarray:
+        seed, self._pending_seeds[i] = self._pending_seeds[i], None
+        obs, _ = self.envs[i].reset(seed=seed)
+        return np.asarray(obs, dtype=np.float32)
+
+    def reset(self, mask: np.ndarray | None = None) -> np.ndarray:
+        """Reset the copies in ``mask`` (all if None); return the observations of all copies."""
+        m = self._check_mask(mask)
+        for i in np.flatnonzero(m):
+            self._obs[i] = self._reset_one(int(i))
+            self._ended[i] = False
+            self._valid[i] = True
+        return self._obs.copy()
+
+    def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Step the copies in ``mask`` (all if None) that have not ended; see the class docstring."""
+        a = self._check_actions(actions)
+        m = self._check_mask(mask)
+        self._require_valid(m, "step")
+        for i in np.flatnonzero(m & ~self._ended):
+            obs, _, terminated, truncated, _ = self.envs[i].step(int(a[i]) + self._action_start)
+            self._obs[i] = obs
+            self._ended[i] = bool(terminated or truncated)
+        return self._obs.copy(), self._ended & m
+
+    def get_state(self) -> np.ndarray:
+        """``(B, S)`` float64 states of every copy (see the class docstring for which envs support it)."""
+        self._require_valid(np.ones(self.num_envs, dtype=bool), "get_state")
+        return np.stack([np.asarray(self._state_accessors(e)[0](), dtype=np.float64) for e in self.envs])
+
+    def set_state(self, states: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Start a new episode of each copy in ``mask`` from its row of ``states``; return all obs."""
+        m = self._check_mask(mask)
+        idx = np.flatnonzero(m)
+        accessors = [self._state_accessors(self.envs[int(i)]) for i in idx]  # raises before any change
+        s = np.asarray(states)
+        if s.ndim != 2 or s.shape[0] != self.num_envs:
+            raise ValueError(
+                f"states must have shape ({self.num_envs}, S) (one state row per copy), got {s.shape}"
+            )
+        s = s.astype(np.float64, copy=False)
+        for i, (_, put) in zip(idx, accessors):
+            env = self.envs[int(i)]
+            if any(isinstance(w, gym.ObservationWrapper) for w in _wrapper_chain(env)):
+                raise NotImplementedError(
+                    f"set_state cannot return the observation through the observation wrapper of {env}; "
+                    "apply observation transforms outside the batch env"
+                )
+            # A reset first, so every wrapper (TimeLimit, OrderEnforcing, Monitor) begins a new episode.
+            self._reset_one(int(i))
+            obs = put(s[i].copy())
+            self._obs[i] = np.asarray(obs, dtype=np.float32)
+            self._ended[i] = False
+            self._valid[i] = True
+        return self._obs.copy()
+
+    def observe(self) -> np.ndarray:
+        """The last observation of every copy ``(B, D)`` (zeros for copies never reset)."""
+        return self._obs.copy()
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def make_batch_env(
+    env: gym.Env | str | EnvFactory,
+    num_envs: int,
+    seed: int | None = None,
+) -> BatchEnv:
+    """A ``BatchEnv`` of ``num_envs`` copies of ``env``.
+
+    CartPole-mod (a :class:`CartPoleModEnv`, possibly wrapped, or an id that makes one) gets the
+    vectorised :class:`BatchCartPoleMod` with the same thresholds and the smallest ``TimeLimit`` of the
+    wrapper chain as ``max_episode_steps``. Any other env gets a :class:`GymBatchEnv` of fresh
+    instances made from ``env.spec`` (or from the id / factory). A ``BatchEnv`` is returned as is if
+    its size matches.
+    """
+    if isinstance(env, BatchEnv) and not isinstance(env, gym.Env):
+        if env.num_envs != num_envs:
+            raise ValueError(f"got a BatchEnv with {env.num_envs} copies, but num_envs={num_envs}")
+        return env
+    if isinstance(env, str):
+        probe = gym.make(env)
+        try:
+            return make_batch_env(probe, num_envs, seed)
+        finally:
+            probe.close()
+    if isinstance(env, gym.Env):
+        if isinstance(env.unwrapped, CartPoleModEnv):
+            return BatchCartPoleMod.from_env(env, num_envs, seed=seed, max_episode_steps=_time_limit(env))
+        _check_spaces(env)
+        spec = env.spec
+        if spec is None:
+            raise ValueError(
+                f"cannot make copies of {env}: it has no spec (it was not made with gym.make). "
+                "Pass an env id or a factory, or build GymBatchEnv(factory, num_envs) yourself."
+            )
+        return GymBatchEnv(lambda: gym.make(spec), num_envs, seed=seed)
+    if callable(env):
+        probe = env()
+        try:
+            if isinstance(probe.unwrapped, CartPoleModEnv):
+                return BatchCartPoleMod.from_env(
+                    probe, num_envs, seed=seed, max_episode_steps=_time_limit(probe)
+                )
+        finally:
+            probe.close()
+        return GymBatchEnv(env, num_envs, seed=seed)
+    raise TypeError(f"make_batch_env needs a gym.Env, an env id or an env factory, got {env!r}")

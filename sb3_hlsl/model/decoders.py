@@ -1,0 +1,46 @@
+"""Decoders: the skill policies pi_L (spec 2.4).
+
+Every level's decoder is the same MLP on (kept observation dims, z); only the head differs. The
+primitive head is a categorical policy over the env's actions. A higher level's head outputs the
+code of the level below, bounded as ``code_scale * tanh(.)`` so a skill can only pick sub-skills
+where the level below was trained (the prior's bulk).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def mlp_trunk(in_features: int, hidden: int, n_layers: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for k in range(n_layers):
+        layers += [nn.Linear(in_features if k == 0 else hidden, hidden), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+class PrimitiveDecoder(nn.Module):
+    """pi_1(a | s, z_1): logits over the env's discrete actions."""
+
+    def __init__(self, obs_features: int, latent_dim: int, hidden: int, n_layers: int, n_actions: int) -> None:
+        super().__init__()
+        self.trunk = mlp_trunk(obs_features + latent_dim, hidden, n_layers)
+        self.head = nn.Linear(hidden, n_actions)
+
+    def forward(self, obs: Tensor, z: Tensor) -> Tensor:
+        """``obs``: (..., F) kept dims; ``z``: (..., latent). Returns logits (..., n_actions)."""
+        return self.head(self.trunk(torch.cat((obs, z), dim=-1)))
+
+
+class CodeDecoder(nn.Module):
+    """f_L(s, z_L) -> z_{L-1} = code_scale * tanh(linear): the sub-skill a level-L skill picks in s."""
+
+    def __init__(self, obs_features: int, latent_dim: int, hidden: int, n_layers: int, code_scale: float) -> None:
+        super().__init__()
+        self.code_scale = code_scale
+        self.trunk = mlp_trunk(obs_features + latent_dim, hidden, n_layers)
+        self.head = nn.Linear(hidden, latent_dim)
+
+    def forward(self, obs: Tensor, z: Tensor) -> Tensor:
+        """``obs``: (..., F) kept dims; ``z``: (..., latent). Returns the sub-skill code (..., latent)."""
+        return self.code_scale * torch.tanh(self.head(self.trunk(torch.cat((obs, z), dim=-1))))

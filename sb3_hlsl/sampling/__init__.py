@@ -1,0 +1,1 @@
+"""Sampling-side rules: skill grid, selection, filtering and repulsion labels."""

@@ -1,0 +1,131 @@
+"""Length filtering of level-2/3 training data, spec section 4.5.
+
+Level-2/3 skills are trained only on trajectories that keep the pole up for long enough.
+During the "logistic" (repulsion) iterations the argmax trajectories are mixed with repulsion
+trajectories (rollouts in which sub-skills were randomly replaced); the *ratio rule* decides how
+many of each to keep.  When the argmax trajectories are still short (the skill is poor), the
+allowed argmax share is small, so relatively more (exploratory) repulsion data is used.
+
+All functions return *indices* into their inputs, so the caller can filter any parallel arrays
+(states, actions, lengths) with them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["FilterResult", "argmax_share_cap", "percentile_filter", "ratio_rule"]
+
+# Tolerance for floor(r_max * n): r_max = 0.9 is not exact in binary, so e.g. 0.9 * n could land a
+# hair below an integer; the rule is meant in exact arithmetic.
+_FLOOR_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """Outcome of a length filter.
+
+    Attributes:
+        argmax_keep: (K_a,) int64 indices into the argmax lengths that are kept, ascending.
+        repulsion_keep: (K_r,) int64 indices into the repulsion lengths that are kept, ascending
+            (empty for :func:`percentile_filter`).
+        cutoff: the length threshold actually applied (after the cap).
+    """
+
+    argmax_keep: np.ndarray
+    repulsion_keep: np.ndarray
+    cutoff: float
+
+
+def argmax_share_cap(ratio: float) -> float:
+    """Maximum share of argmax trajectories in the filtered set, given ``ratio = cutoff / M``.
+
+    Table of spec 4.5: 0.25 if ratio < 0.5; 0.5 if < 0.75; 0.75 if < 0.9; else 0.9.
+    """
+    if ratio < 0.5:
+        return 0.25
+    if ratio < 0.75:
+        return 0.5
+    if ratio < 0.9:
+        return 0.75
+    return 0.9
+
+
+def _as_lengths(lengths: np.ndarray) -> np.ndarray:
+    return np.asarray(lengths, dtype=np.float64).reshape(-1)
+
+
+def ratio_rule(
+    argmax_lengths: np.ndarray,
+    repulsion_lengths: np.ndarray,
+    percentile: float,
+    max_length: int,
+    cap: float | None = None,
+) -> FilterResult:
+    """Argmax-vs-repulsion ratio rule (spec 4.5).
+
+    1. ``cutoff`` = ``percentile``-th percentile (numpy linear interpolation) of the ARGMAX
+       lengths only, then ``min(cutoff, cap)`` if a cap is given (the warm-up variants at level 2
+       use the 80th percentile capped by the from-reset median ``g``).
+    2. ``r_max = argmax_share_cap(cutoff / max_length)``.
+    3. Keep every repulsion trajectory with length >= cutoff (``n_r``).
+    4. Of the ``n_a`` argmax trajectories with length >= cutoff keep the
+       ``min(n_a, floor(r_max * (n_a + n_r)))`` LONGEST; ties are broken by the lower index
+       (stable sort by descending length), so the result is deterministic.
+
+    Args:
+        argmax_lengths: (N_a,) lengths of the argmax trajectories (must be non-empty).
+        repulsion_lengths: (N_r,) lengths of the repulsion trajectories (may be empty).
+        percentile: in [0, 100] (50 from reset, 80 for the warm-up variants).
+        max_length: full trajectory length M (70 at level 2, 490 at level 3).
+        cap: optional upper bound ``g`` on the cutoff.
+    """
+    a = _as_lengths(argmax_lengths)  # (N_a,)
+    r = _as_lengths(repulsion_lengths)  # (N_r,)
+    if a.size == 0:
+        raise ValueError("ratio_rule needs at least one argmax trajectory")
+    if max_length <= 0:
+        raise ValueError(f"max_length must be positive, got {max_length}")
+    cutoff = float(np.percentile(a, percentile))
+    if cap is not None:
+        cutoff = min(cutoff, float(cap))
+    r_max = argmax_share_cap(cutoff / max_length)
+
+    repulsion_keep = np.flatnonzero(r >= cutoff).astype(np.int64)  # (n_r,)
+    candidates = np.flatnonzero(a >= cutoff).astype(np.int64)  # (n_a,)
+    n_a, n_r = candidates.size, repulsion_keep.size
+    n_keep = min(n_a, math.floor(r_max * (n_a + n_r) + _FLOOR_EPS))
+    order = np.argsort(-a[candidates], kind="stable")  # longest first, ties by index
+    argmax_keep = np.sort(candidates[order[:n_keep]])
+    return FilterResult(argmax_keep=argmax_keep, repulsion_keep=repulsion_keep, cutoff=cutoff)
+
+
+def percentile_filter(
+    lengths: np.ndarray,
+    percentile: float,
+    cap: float | None = None,
+) -> FilterResult:
+    """Const-iteration filter: keep argmax trajectories with length >= min(percentile value, cap).
+
+    With ``percentile=50`` this is the "top half by length" of the paper; because the test is
+    ``>=`` the median, ties keep more than half (spec 6.8).
+
+    Args:
+        lengths: (N,) argmax trajectory lengths (must be non-empty).
+        percentile: in [0, 100].
+        cap: optional upper bound ``g`` on the cutoff.
+    """
+    a = _as_lengths(lengths)  # (N,)
+    if a.size == 0:
+        raise ValueError("percentile_filter needs at least one trajectory")
+    cutoff = float(np.percentile(a, percentile))
+    if cap is not None:
+        cutoff = min(cutoff, float(cap))
+    return FilterResult(
+        argmax_keep=np.flatnonzero(a >= cutoff).astype(np.int64),
+        repulsion_keep=np.zeros(0, dtype=np.int64),
+        cutoff=cutoff,
+    )

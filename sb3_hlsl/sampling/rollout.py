@@ -1,0 +1,229 @@
+"""Batched hierarchical rollouts (spec 2.5): B skills of one level, one network call per time step.
+
+A level-L skill z_L re-selects its sub-skill z_{L-1} = f_L(s_t, z_L) from the CURRENT state every
+``sub_skill_period(L)`` steps (49 at level 3), which re-selects z_{L-2} every
+``sub_skill_period(L-1)`` steps (7), down to the primitive policy that acts every step. The
+:class:`SkillStack` holds these per-copy codes and step counters; rollouts and ``HLSL.predict``
+both act through it, so sampling in training and acting after it are the same code.
+
+Variants of the reference are one mechanism here: ``replace_prob`` is the per-copy probability
+that the TOP level's chosen sub-skill is replaced by a N(0, I) draw whenever it is selected:
+0 = argmax rollout, 0.5 = repulsion, 1 = the "random sub-skill" rollout. Mixing values in one
+batch runs the argmax and repulsion sets of an iteration as ONE rollout.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.sampling.data import PAD_PROB, TrajectoryBatch
+
+RolloutMode = Literal["stop", "reset"]
+
+
+class SkillStack:
+    """Per-copy codes z_L .. z_1 and steps since the top skill started, for B copies.
+
+    :param hierarchy: the model whose decoders pick sub-skills.
+    :param level: the level of the top skill.
+    :param skills: (B, latent) top-level codes.
+    :param replace_prob: (B,) probability that a top-level sub-skill choice is replaced by N(0, I).
+    :param generator: torch generator for those draws (and nothing else).
+    """
+
+    def __init__(
+        self,
+        hierarchy: SkillHierarchy,
+        level: int,
+        skills: Tensor,
+        replace_prob: Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        hierarchy.config.check_level(level)
+        self.hierarchy = hierarchy
+        self.level = level
+        b = skills.shape[0]
+        # codes[l] is the level-l code in force, (B, latent); codes[0] is unused.
+        self.codes: list[Tensor] = [skills.new_zeros(b, hierarchy.latent_dim) for _ in range(level + 1)]
+        self.codes[level] = skills.clone()
+        self.steps = torch.zeros(b, dtype=torch.long)
+        self.replace_prob = replace_prob
+        self.generator = generator
+        self.periods = {lv: hierarchy.sub_skill_period(lv) for lv in range(2, level + 1)}
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.steps.shape[0])
+
+    def primitive_code(self, obs: Tensor) -> Tensor:
+        """Re-select the sub-skills that are due in ``obs`` (B, obs_dim); return z_1 (B, latent)."""
+        for lv in range(self.level, 1, -1):
+            due = self.steps % self.periods[lv] == 0  # (B,)
+            if not bool(due.any()):
+                continue
+            new = self.hierarchy.sub_skill(lv, obs, self.codes[lv])
+            if lv == self.level and self.replace_prob is not None:
+                draw = torch.rand(self.batch_size, generator=self.generator) < self.replace_prob
+                noise = torch.randn(new.shape, generator=self.generator)
+                new = torch.where((due & draw).unsqueeze(1), noise, new)
+            self.codes[lv - 1] = torch.where(due.unsqueeze(1), new, self.codes[lv - 1])
+        return self.codes[1]
+
+    def advance(self) -> None:
+        self.steps += 1
+
+    def restart(self, mask: Tensor, skills: Tensor | None = None) -> None:
+        """Start the top skill again (new ``skills`` rows where given) for the copies in ``mask``."""
+        self.steps[mask] = 0
+        if skills is not None:
+            self.codes[self.level][mask] = skills[mask]
+
+    def state(self) -> tuple[Tensor, Tensor]:
+        """(codes (B, level, latent) for levels 1..level, steps (B,)): what ``predict`` carries."""
+        return torch.stack(self.codes[1:], dim=1), self.steps.clone()
+
+    def load_state(self, codes: Tensor, steps: Tensor) -> None:
+        for lv in range(1, self.level + 1):
+            self.codes[lv] = codes[:, lv - 1].clone()
+        self.steps = steps.clone().long()
+
+
+def rollout_length(hierarchy: SkillHierarchy, level: int, n_top_steps: int | None = None) -> int:
+    """Steps of a level-``level`` rollout: its horizon, or ``n_top_steps`` top-level periods."""
+    if n_top_steps is None:
+        return hierarchy.horizon(level)
+    if n_top_steps < 1:
+        raise ValueError(f"n_top_steps must be >= 1, got {n_top_steps}")
+    return n_top_steps * hierarchy.sub_skill_period(level)
+
+
+@torch.no_grad()
+def rollout(
+    hierarchy: SkillHierarchy,
+    level: int,
+    skills: Tensor,
+    env: BatchEnv,
+    *,
+    n_steps: int | None = None,
+    n_top_steps: int | None = None,
+    replace_prob: Tensor | float | None = None,
+    start_states: np.ndarray | None = None,
+    start_mask: np.ndarray | None = None,
+    mode: RolloutMode = "stop",
+    deterministic: bool = True,
+    generator: torch.Generator | None = None,
+    record_codes: bool = False,
+) -> tuple[TrajectoryBatch, dict[int, Tensor]]:
+    """Run B level-``level`` skills on the B copies of ``env`` at once.
+
+    :param skills: (B, latent) top codes; at level 1 also (B, T, latent), a code per step.
+    :param n_steps: level 1 only: steps to run (default: the code schedule's length, else 7).
+    :param n_top_steps: run only this many top-level periods (the warm-up "top length" override).
+    :param replace_prob: scalar or (B,) probability of replacing the top level's sub-skill choice by
+        a N(0, I) draw (0 argmax, 0.5 repulsion, 1 random sub-skills). Ignored at level 1.
+    :param start_states: (B, S) env states to start from (e.g. where another rollout ended);
+        rows outside ``start_mask`` are reset instead. None: every copy is reset.
+    :param mode: "stop": a copy stops at termination (the rest is padding); "reset": it is reset
+        and continues (the trajectory then spans episodes; lengths are all T).
+    :param deterministic: argmax actions (ties -> the lowest action) or sampled ones.
+    :param record_codes: also return, per level l < ``level``, the code in force at each step.
+    :returns: the trajectories and ``{l: (B, T, latent)}`` codes (empty unless ``record_codes``).
+    """
+    hierarchy.config.check_level(level)
+    b = skills.shape[0]
+    if b != env.num_envs:
+        raise ValueError(f"{b} skills but the batch env has {env.num_envs} copies; they must match")
+    step_codes = level == 1 and skills.dim() == 3
+    if level == 1:
+        t_max = skills.shape[1] if step_codes else (n_steps or hierarchy.horizon(1))
+    else:
+        t_max = rollout_length(hierarchy, level, n_top_steps)
+    if isinstance(replace_prob, float | int):
+        replace_prob = torch.full((b,), float(replace_prob))
+    stack = SkillStack(hierarchy, level, skills[:, 0] if step_codes else skills, replace_prob, generator)
+
+    if start_states is None:
+        obs_np = env.reset()
+    else:
+        obs_np = env.set_state(start_states, start_mask)
+        if start_mask is not None and not start_mask.all():
+            obs_np = env.reset(~start_mask)
+
+    obs_dim, n_actions = hierarchy.obs_dim, hierarchy.n_actions
+    observations = torch.zeros(b, t_max, obs_dim)
+    actions = torch.zeros(b, t_max, dtype=torch.long)
+    probs = torch.full((b, t_max, n_actions), PAD_PROB)
+    codes_seen = {lv: torch.zeros(b, t_max, hierarchy.latent_dim) for lv in range(1, level)} if record_codes else {}
+    lengths = np.full(b, t_max, dtype=np.int64)
+    alive = np.ones(b, dtype=bool)
+    ended = np.zeros(b, dtype=bool)
+
+    for t in range(t_max):
+        obs = torch.from_numpy(np.asarray(obs_np, dtype=np.float32))
+        z1 = skills[:, t] if step_codes else stack.primitive_code(obs)
+        p = torch.softmax(hierarchy.primitive_logits(obs, z1), dim=-1)  # (B, A)
+        a = p.argmax(dim=-1) if deterministic else torch.multinomial(p, 1, generator=generator).squeeze(1)
+        observations[:, t] = obs
+        actions[:, t] = a
+        probs[:, t] = p
+        for lv in codes_seen:
+            codes_seen[lv][:, t] = stack.codes[lv]
+        stack.advance()
+        if mode == "stop":
+            obs_np, terminated = env.step(a.numpy(), alive)
+            newly = terminated & alive
+            lengths[newly] = t + 1
+            ended |= newly
+            alive &= ~terminated
+            if not alive.any():
+                break
+        else:
+            obs_np, terminated = env.step(a.numpy())
+            if terminated.any():
+                ended |= terminated
+                obs_np = env.reset(terminated)
+
+    lengths_t = torch.from_numpy(lengths)
+    pad = torch.arange(t_max).unsqueeze(0) >= lengths_t.unsqueeze(1)  # (B, T)
+    observations[pad] = 0.0
+    actions[pad] = 0
+    probs[pad] = PAD_PROB
+    for lv in codes_seen:
+        codes_seen[lv][pad] = 0.0
+    batch = TrajectoryBatch(
+        observations=observations,
+        actions=actions,
+        probs=probs,
+        lengths=lengths_t,
+        level=level,
+        terminated=torch.from_numpy(ended),
+        final_states=env.get_state(),
+        skills=(skills[:, 0] if step_codes else skills).clone(),
+    )
+    return batch, codes_seen
+
+
+@torch.no_grad()
+def warm_up_states(
+    hierarchy: SkillHierarchy,
+    level: int,
+    skills: Tensor,
+    env: BatchEnv,
+    n_top_steps: int | None = None,
+    generator: torch.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Run a (usually old-model) level-``level`` skill from reset and hand back where it ended.
+
+    Varies the start states of the next rollout (spec 4.3). Returns ``(states (B, S),
+    usable (B,) bool, env_steps)``: ``usable`` is False where the warm-up terminated, which the
+    next rollout resets instead (as the reference does).
+    """
+    batch, _ = rollout(hierarchy, level, skills, env, n_top_steps=n_top_steps, generator=generator)
+    assert batch.final_states is not None and batch.terminated is not None
+    return batch.final_states, ~batch.terminated.numpy(), batch.n_steps

@@ -1,0 +1,1 @@
+"""Training-side rules: beta schedule and the ELBO loss."""

@@ -1,0 +1,167 @@
+"""ELBO loss of the HLSL VAEs, spec section 4.6.
+
+Per batch (sums, not means):
+
+* reconstruction: for every position with recorded action probability ``p``, a *normal* weight
+  contributes ``-log(p + 1e-6)`` and a *tail* weight ``-log(1 - p + 1e-6)`` (unlikelihood: it
+  pushes the recorded action's probability down, because the last actions of a trajectory that
+  ended early are the ones that made the pole fall);
+* KL: ``beta * sum_b KL_b``; total = reconstruction + beta * KL.
+
+Deviation (spec 6, bug a), fixed by default: the reference does not mask the padding after a
+trajectory's end, so up to 69/70 (level 2) or 489/490 (level 3) padded positions per short
+trajectory enter with normal weight and target action 0 at the zero state ("push left at the
+rest state").  :func:`loss_position_weights` gives them weight 0 unless ``mask_padding=False``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "LossTerms",
+    "default_tail_length",
+    "elbo_loss",
+    "kl_standard_normal",
+    "loss_position_weights",
+]
+
+#: Added inside both logs so that p -> 0 (normal) or p -> 1 (tail) stays finite (reference value).
+LOG_EPS = 1e-6
+
+
+def default_tail_length(level: int) -> int:
+    """Number of final positions of an early-ended trajectory that get the tail (unlikelihood) weight.
+
+    Level 1 has no lengths, hence no tail (0); level 2: 7 (one primitive chunk); level 3: 25.
+    The reference has only three levels; for level >= 4 this project keeps the level-3 value 25
+    (a choice, not from the spec): the tail is meant to cover the few primitive steps that led to
+    the fall, which does not grow with the number of levels above them.
+    """
+    if level < 1:
+        raise ValueError(f"level must be >= 1, got {level}")
+    if level == 1:
+        return 0
+    if level == 2:
+        return 7
+    return 25
+
+
+def loss_position_weights(
+    lengths: Tensor | None,
+    horizon: int,
+    tail_length: int,
+    mask_padding: bool = True,
+    *,
+    device: torch.device | str | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Per-position normal and tail weights of the reconstruction term.
+
+    * ``lengths is None`` (primitive level): every position is normal, there is no tail; the
+      weights have shape ``(1, horizon)`` and broadcast against any batch.
+    * Otherwise, for a trajectory of length ``L``: valid positions ``t < L`` are normal, except
+      that if the trajectory ended early (``L < horizon``) its last ``tail_length`` valid
+      positions ``[max(L - tail_length, 0), L)`` are tail instead.  Padded positions
+      ``t >= L`` get weight 0 if ``mask_padding`` (default), else normal weight 1 (bug a).
+      A trajectory with ``L == horizon`` did not fall, so it has no tail.
+
+    Args:
+        lengths: (B,) integer lengths in ``[0, horizon]``, or ``None``.
+        horizon: full trajectory length T (20 / 70 / 490).
+        tail_length: see :func:`default_tail_length`.
+        mask_padding: mask padded positions out of the loss (fix of bug a).
+        device: device of the result when ``lengths`` is None (else ``lengths.device``).
+
+    Returns:
+        normal: (B, T) float32 weights (``(1, T)`` when ``lengths`` is None).
+        tail: (B, T) float32 weights, disjoint from ``normal`` (each position has weight 1 in at
+            most one of them).
+    """
+    if horizon <= 0:
+        raise ValueError(f"horizon must be positive, got {horizon}")
+    if tail_length < 0:
+        raise ValueError(f"tail_length must be >= 0, got {tail_length}")
+    if lengths is None:
+        normal = torch.ones((1, horizon), dtype=torch.float32, device=device)
+        return normal, torch.zeros_like(normal)
+    lengths = torch.as_tensor(lengths).reshape(-1).long()  # (B,)
+    if bool((lengths < 0).any()) or bool((lengths > horizon).any()):
+        raise ValueError(f"lengths must lie in [0, {horizon}]")
+    t = torch.arange(horizon, device=lengths.device)[None, :]  # (1, T)
+    length = lengths[:, None]  # (B, 1)
+    valid = t < length  # (B, T)
+    ended_early = length < horizon  # (B, 1)
+    tail_start = torch.clamp(length - tail_length, min=0)  # (B, 1)
+    tail = valid & ended_early & (t >= tail_start)  # (B, T)
+    normal = valid & ~tail
+    if not mask_padding:
+        normal = normal | ~valid  # reference: padding enters with normal weight
+    return normal.float(), tail.float()
+
+
+class LossTerms(NamedTuple):
+    """Scalar loss terms of one batch (float64; ``total`` carries the gradient).
+
+    Attributes:
+        total: ``reconstruction + beta * kl``.
+        reconstruction: ``nll + unlikelihood``.
+        kl: sum of the per-sample KL (without beta).
+        nll: normal part, ``sum normal_w * -log(p + 1e-6)``.
+        unlikelihood: tail part, ``sum tail_w * -log(1 - p + 1e-6)``.
+    """
+
+    total: Tensor
+    reconstruction: Tensor
+    kl: Tensor
+    nll: Tensor
+    unlikelihood: Tensor
+
+
+def elbo_loss(
+    log_prob: Tensor,
+    normal_w: Tensor,
+    tail_w: Tensor,
+    kl: Tensor,
+    beta: float,
+) -> LossTerms:
+    """Negative ELBO of a batch as sums over samples and positions.
+
+    Computed in float64 (as the reference does) so that ``1 - p`` for confident decoders keeps
+    its precision.
+
+    Args:
+        log_prob: (B, T) log pi(recorded action) of the decoder.
+        normal_w: (B, T) or (1, T) normal weights (see :func:`loss_position_weights`).
+        tail_w: (B, T) or (1, T) tail weights.
+        kl: (B,) per-sample KL to the prior (see :func:`kl_standard_normal`).
+        beta: KL weight.
+    """
+    lp = log_prob.to(torch.float64)  # (B, T)
+    p = torch.exp(lp)  # (B, T)
+    nw = normal_w.to(device=lp.device, dtype=torch.float64)
+    tw = tail_w.to(device=lp.device, dtype=torch.float64)
+    nll = (nw * -torch.log(p + LOG_EPS)).sum()
+    unlikelihood = (tw * -torch.log(1.0 - p + LOG_EPS)).sum()
+    reconstruction = nll + unlikelihood
+    kl_sum = kl.to(torch.float64).sum()
+    total = reconstruction + float(beta) * kl_sum
+    return LossTerms(
+        total=total, reconstruction=reconstruction, kl=kl_sum, nll=nll, unlikelihood=unlikelihood
+    )
+
+
+def kl_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
+    """KL(N(mu, diag(exp(logvar))) || N(0, I)) per sample.
+
+    ``-0.5 * sum_d (1 + logvar - mu^2 - exp(logvar))`` over the last dimension.
+
+    Args:
+        mu, logvar: (B, D).
+
+    Returns:
+        (B,) KL (no free bits: the reference's KL tolerance is 0).
+    """
+    return -0.5 * torch.sum(1.0 + logvar - mu.pow(2) - torch.exp(logvar), dim=-1)
