@@ -58,6 +58,27 @@ def test_dynamics_bit_identical_to_gymnasium_cartpole_euler() -> None:
         states = new
 
 
+def test_single_env_trajectory_bit_identical_to_gymnasium_cartpole() -> None:
+    """CartPoleModEnv (scalar path) vs Gymnasium's CartPoleEnv from the same state, 300 steps."""
+    rng = np.random.default_rng(10)
+    ref, env = CartPoleEnv(), CartPoleModEnv()
+    ref.reset(seed=0)
+    start = np.array([0.01, -0.02, 0.03, 0.04])
+    ref.state = start.copy()
+    env.set_state(start)
+    n_steps = 0
+    for a in rng.integers(0, 2, size=300).tolist():
+        ref.steps_beyond_terminated = None  # CartPoleEnv would end at 12 degrees; keep it quiet
+        obs_ref = ref.step(a)[0]
+        obs, _, terminated, _, _ = env.step(a)
+        np.testing.assert_array_equal(env.get_state(), ref.state)
+        np.testing.assert_array_equal(obs, obs_ref)
+        n_steps += 1
+        if terminated:
+            break
+    assert n_steps >= 20
+
+
 def test_cartpole_step_out_may_alias_input() -> None:
     rng = np.random.default_rng(1)
     s = _random_states(rng, 50)

@@ -18,7 +18,13 @@ import gymnasium as gym
 
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.batch import GymBatchEnv, make_batch_env, network_obs_indices
-from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv, cartpole_step, cartpole_terminated
+from sb3_hlsl.envs.cartpole_mod import (
+    BatchCartPoleMod,
+    CartPoleModEnv,
+    cartpole_step,
+    cartpole_terminated,
+    cartpole_update,
+)
 
 __all__ = [
     "CARTPOLE_MOD_EVAL_ID",
@@ -30,6 +36,7 @@ __all__ = [
     "GymBatchEnv",
     "cartpole_step",
     "cartpole_terminated",
+    "cartpole_update",
     "make_batch_env",
     "network_obs_indices",
 ]

@@ -179,8 +179,9 @@ class GymBatchEnv:
     # ------------------------------------------------------------------ state access
     def _state_accessors(self, env: gym.Env) -> tuple[Callable[[], np.ndarray], Callable[[np.ndarray], Any]]:
         base = env.unwrapped
-        if callable(getattr(base, "get_state", None)) and callable(getattr(base, "set_state", None)):
-            return base.get_state, base.set_state
+        getter, setter = getattr(base, "get_state", None), getattr(base, "set_state", None)
+        if callable(getter) and callable(setter):
+            return getter, setter
         if isinstance(base, CartPoleEnv):
 
             def get() -> np.ndarray:
@@ -276,7 +277,7 @@ class GymBatchEnv:
 
 
 def make_batch_env(
-    env: gym.Env | str | EnvFactory,
+    env: gym.Env | str | EnvFactory | BatchEnv,
     num_envs: int,
     seed: int | None = None,
 ) -> BatchEnv:

@@ -7,7 +7,7 @@ move the cart far in either direction. See spec section 1.
 
 Both :class:`CartPoleModEnv` (one copy, for users, SB3 and videos) and :class:`BatchCartPoleMod` (B
 copies in one array, for the samplers, which take ~10^8 steps per training run) call the one dynamics
-function :func:`cartpole_step`, so a batch copy and a single env follow bit-identical trajectories.
+function :func:`cartpole_update`, so a batch copy and a single env follow bit-identical trajectories.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ __all__ = [
     "CartPoleModEnv",
     "cartpole_step",
     "cartpole_terminated",
+    "cartpole_update",
 ]
 
 # Classic cart-pole constants. The derived ones are computed exactly as Gymnasium computes them
@@ -46,8 +47,34 @@ STATE_DIM = 4
 RESET_BOUND = 0.05
 
 
+def cartpole_update(
+    x: Any, x_dot: Any, theta: Any, theta_dot: Any, force: Any
+) -> tuple[Any, Any, Any, Any]:
+    """The cart-pole physics: one explicit-Euler step of ``(x, x_dot, theta, theta_dot)`` under ``force``.
+
+    Works element-wise on float64 scalars or arrays alike (NumPy ufuncs only), which is what lets the
+    single env (scalars, like Gymnasium) and the batch (columns of a ``(B, 4)`` array) share it and
+    stay bit-identical. The arithmetic follows Gymnasium's ``CartPoleEnv.step`` (euler branch)
+    operation for operation, so it is also bit-identical to that env. Positions are updated with the
+    OLD velocities. ``force`` is +10.0 (push right) or -10.0 (push left).
+    """
+    costheta = np.cos(theta)
+    sintheta = np.sin(theta)
+    temp = (force + POLEMASS_LENGTH * np.square(theta_dot) * sintheta) / TOTAL_MASS
+    thetaacc = (GRAVITY * sintheta - costheta * temp) / (
+        LENGTH * (4.0 / 3.0 - MASSPOLE * np.square(costheta) / TOTAL_MASS)
+    )
+    xacc = temp - POLEMASS_LENGTH * thetaacc * costheta / TOTAL_MASS
+    return (
+        x + TAU * x_dot,
+        x_dot + TAU * xacc,
+        theta + TAU * theta_dot,
+        theta_dot + TAU * thetaacc,
+    )
+
+
 def cartpole_step(state: np.ndarray, action: np.ndarray | int, out: np.ndarray | None = None) -> np.ndarray:
-    """One explicit-Euler cart-pole step for any number of copies.
+    """One cart-pole step (:func:`cartpole_update`) for an array of copies.
 
     Args:
         state: ``(..., 4)`` float64 array of ``(x, x_dot, theta, theta_dot)``.
@@ -58,34 +85,15 @@ def cartpole_step(state: np.ndarray, action: np.ndarray | int, out: np.ndarray |
 
     Returns:
         The new state, ``(..., 4)`` float64.
-
-    The arithmetic follows Gymnasium's ``CartPoleEnv.step`` (euler branch) operation for operation,
-    so results are bit-identical to it in float64. Positions are updated with the OLD velocities.
     """
-    x = state[..., 0]
-    x_dot = state[..., 1]
-    theta = state[..., 2]
-    theta_dot = state[..., 3]
     # 20*a - 10 is exactly +10.0 for a=1 and -10.0 for a=0.
     force = np.multiply(action, 2.0 * FORCE_MAG) - FORCE_MAG
-    costheta = np.cos(theta)
-    sintheta = np.sin(theta)
-    temp = (force + POLEMASS_LENGTH * np.square(theta_dot) * sintheta) / TOTAL_MASS
-    thetaacc = (GRAVITY * sintheta - costheta * temp) / (
-        LENGTH * (4.0 / 3.0 - MASSPOLE * np.square(costheta) / TOTAL_MASS)
-    )
-    xacc = temp - POLEMASS_LENGTH * thetaacc * costheta / TOTAL_MASS
+    # All four components are computed before anything is written, so ``out`` may alias ``state``.
+    new = cartpole_update(state[..., 0], state[..., 1], state[..., 2], state[..., 3], force)
     if out is None:
         out = np.empty(np.broadcast_shapes(state.shape, (*np.shape(force), STATE_DIM)), dtype=np.float64)
-    # Compute all four new components before writing, so ``out`` may alias ``state``.
-    new_x = x + TAU * x_dot
-    new_x_dot = x_dot + TAU * xacc
-    new_theta = theta + TAU * theta_dot
-    new_theta_dot = theta_dot + TAU * thetaacc
-    out[..., 0] = new_x
-    out[..., 1] = new_x_dot
-    out[..., 2] = new_theta
-    out[..., 3] = new_theta_dot
+    for k in range(STATE_DIM):
+        out[..., k] = new[k]
     return out
 
 
@@ -110,7 +118,7 @@ def _check_thresholds(theta_threshold_radians: float, x_threshold: float) -> Non
             raise ValueError(f"{name} must be a finite positive number, got {value!r}")
 
 
-class CartPoleModEnv(gym.Env[np.ndarray, int]):
+class CartPoleModEnv(gym.Env[np.ndarray, np.int64]):
     """Cart-pole with a 45-degree angle limit and a +-1000 track: the HLSL training environment.
 
     Observation: ``float32`` ``(x, x_dot, theta, theta_dot)``; action: ``Discrete(2)`` (0 = push left,
@@ -137,7 +145,7 @@ class CartPoleModEnv(gym.Env[np.ndarray, int]):
         follow_cart: centre the view on the cart (True) or keep it on x = 0 like Gymnasium (False).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}  # noqa: RUF012
 
     #: observation dims the HLSL networks see (x dropped, spec 1.3)
     network_obs_indices: tuple[int, ...] = NETWORK_OBS_INDICES
@@ -193,7 +201,7 @@ class CartPoleModEnv(gym.Env[np.ndarray, int]):
         self._font: Any = None
 
     # ------------------------------------------------------------------ dynamics
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: int | np.integer) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self.action_space.contains(action):
             raise ValueError(
                 f"invalid action {action!r} ({type(action).__name__}): CartPole-mod takes an integer "
@@ -201,8 +209,12 @@ class CartPoleModEnv(gym.Env[np.ndarray, int]):
             )
         if self.state is None:
             raise RuntimeError("Call reset() (or set_state()) before step().")
-        self.state = cartpole_step(self.state, int(action))
-        terminated = bool(cartpole_terminated(self.state, self.theta_threshold_radians, self.x_threshold))
+        # Scalar path (as fast as Gymnasium's CartPole); same arithmetic as the batch's array path.
+        s = self.state
+        force = FORCE_MAG if int(action) == 1 else -FORCE_MAG
+        x, x_dot, theta, theta_dot = cartpole_update(s[0], s[1], s[2], s[3], force)
+        self.state = np.array((x, x_dot, theta, theta_dot), dtype=np.float64)
+        terminated = bool(abs(x) > self.x_threshold or abs(theta) > self.theta_threshold_radians)
 
         if not terminated:
             reward = 1.0
@@ -332,7 +344,7 @@ class CartPoleModEnv(gym.Env[np.ndarray, int]):
         left_world = camera_x - self.world_width / 2.0
         first = math.ceil(left_world / spacing)
         last = math.floor((camera_x + self.world_width / 2.0) / spacing)
-        labels: list[tuple[float, str]] = []
+        labels: list[tuple[int, str]] = []
         for k in range(first, last + 1):
             tick_x = k * spacing
             px = round(to_px(tick_x))

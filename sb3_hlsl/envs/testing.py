@@ -7,7 +7,7 @@ simple linear dynamics, and the ``get_state`` / ``set_state`` methods that
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +16,7 @@ from gymnasium import spaces
 __all__ = ["ToyEnv6x3"]
 
 
-class ToyEnv6x3(gym.Env[np.ndarray, int]):
+class ToyEnv6x3(gym.Env[np.ndarray, np.int64]):
     """A 6-dimensional point that each of 3 actions pushes along its own direction.
 
     State = observation (float64 internally, float32 out), ``s' = 0.95 * s + 0.1 * e(action) + drift``
@@ -30,7 +30,7 @@ class ToyEnv6x3(gym.Env[np.ndarray, int]):
         render_mode: unused (accepted so ``gym.make(..., render_mode=...)`` works).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
 
     obs_dim = 6
     n_actions = 3
@@ -63,7 +63,7 @@ class ToyEnv6x3(gym.Env[np.ndarray, int]):
         self.state = self.np_random.uniform(-0.1, 0.1, size=(self.obs_dim,))
         return self._obs(), {}
 
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: int | np.integer) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self.action_space.contains(action):
             raise ValueError(f"invalid action {action!r}: ToyEnv6x3 takes 0, 1 or 2")
         if self.state is None:

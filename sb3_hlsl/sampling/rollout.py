@@ -119,6 +119,7 @@ def rollout(
     deterministic: bool = True,
     generator: torch.Generator | None = None,
     record_codes: bool = False,
+    active: np.ndarray | None = None,
 ) -> tuple[TrajectoryBatch, dict[int, Tensor]]:
     """Run B level-``level`` skills on the B copies of ``env`` at once.
 
@@ -133,6 +134,8 @@ def rollout(
         and continues (the trajectory then spans episodes; lengths are all T).
     :param deterministic: argmax actions (ties -> the lowest action) or sampled ones.
     :param record_codes: also return, per level l < ``level``, the code in force at each step.
+    :param active: (B,) bool, stop mode only: copies outside it do not run at all (length 0), so a
+        caller can keep one env batch while only some copies still need data.
     :returns: the trajectories and ``{l: (B, T, latent)}`` codes (empty unless ``record_codes``).
     """
     hierarchy.config.check_level(level)
@@ -162,9 +165,14 @@ def rollout(
     codes_seen = {lv: torch.zeros(b, t_max, hierarchy.latent_dim) for lv in range(1, level)} if record_codes else {}
     lengths = np.full(b, t_max, dtype=np.int64)
     alive = np.ones(b, dtype=bool)
+    if active is not None:
+        if mode != "stop":
+            raise ValueError("active= is only supported in stop mode")
+        alive = np.asarray(active, dtype=bool).copy()
+        lengths[~alive] = 0
     ended = np.zeros(b, dtype=bool)
 
-    for t in range(t_max):
+    for t in range(t_max if alive.any() else 0):
         obs = torch.from_numpy(np.asarray(obs_np, dtype=np.float32))
         z1 = skills[:, t] if step_codes else stack.primitive_code(obs)
         p = torch.softmax(hierarchy.primitive_logits(obs, z1), dim=-1)  # (B, A)

@@ -1,0 +1,113 @@
+"""Env-steps per second of CartPole-mod: single env, NumPy batch, and Gymnasium's CartPole as reference.
+
+HLSL takes ~10^8 env steps per training run (spec 7.1), so the samplers step a batch of 400-6400
+copies at once. This script measures what that buys on ONE core:
+
+- ``CartPoleModEnv`` stepped in a Python loop (what a naive port would do);
+- ``BatchCartPoleMod.step(actions)`` (mask=None, the samplers' hot path) at B = 1, 400, 6400, with
+  the ended copies reset after each step (``reset(mask)``), as the samplers' reset mode does;
+- the same at B = 6400 with a random 75 % mask (the stop mode's masked path);
+- Gymnasium's ``CartPoleEnv`` in a Python loop, the reference all ratios are taken against.
+
+Everything runs single-threaded: ``OMP_NUM_THREADS=1`` etc. are set before NumPy is imported (NumPy's
+element-wise ufuncs are single-threaded anyway; this keeps BLAS from spinning up threads), and
+``--pin`` additionally pins the process to one CPU.
+
+Usage: ``python benchmarks/bench_env.py [--single-steps N] [--batch1-calls N] [--batch-env-steps N]``
+(defaults run in well under a minute).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from gymnasium.envs.classic_control.cartpole import CartPoleEnv  # noqa: E402
+
+from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv  # noqa: E402
+
+ACTION_POOL = 64  # distinct random action rows, cycled (keeps memory small at B = 6400)
+
+
+def bench_single(env_cls: type, steps: int, seed: int) -> float:
+    """Env-steps/s of one env stepped in a Python loop, resetting when the pole falls."""
+    env = env_cls()
+    env.reset(seed=seed)
+    actions = np.random.default_rng(seed).integers(0, 2, size=steps).tolist()
+    t0 = time.perf_counter()
+    for a in actions:
+        terminated = env.step(a)[2]
+        if terminated:
+            env.reset()
+    dt = time.perf_counter() - t0
+    return steps / dt
+
+
+def bench_batch(num_envs: int, calls: int, seed: int, mask_fraction: float | None = None) -> float:
+    """Env-steps/s of ``BatchCartPoleMod.step`` (copies stepped per second), resetting ended copies."""
+    batch = BatchCartPoleMod(num_envs, seed=seed)
+    batch.reset()
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, 2, size=(ACTION_POOL, num_envs))
+    masks = None if mask_fraction is None else rng.random((ACTION_POOL, num_envs)) < mask_fraction
+    stepped = 0
+    t0 = time.perf_counter()
+    for k in range(calls):
+        if masks is None:
+            _, terminated = batch.step(actions[k % ACTION_POOL])
+            stepped += num_envs
+        else:
+            m = masks[k % ACTION_POOL]
+            _, terminated = batch.step(actions[k % ACTION_POOL], m)
+            stepped += int(np.count_nonzero(m))
+        if terminated.any():
+            batch.reset(terminated)
+    dt = time.perf_counter() - t0
+    return stepped / dt
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--single-steps", type=int, default=200_000, help="steps for the single-env loops")
+    parser.add_argument("--batch1-calls", type=int, default=100_000, help="step() calls at B = 1")
+    parser.add_argument(
+        "--batch-env-steps", type=int, default=30_000_000, help="env-steps per run at B = 400 and 6400"
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--pin", action="store_true", help="pin the process to one CPU (Linux)")
+    args = parser.parse_args()
+
+    if args.pin and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+    print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.processor() or platform.machine()}")
+    print(f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, pinned={args.pin}")
+
+    results: list[tuple[str, float]] = []
+    ref = bench_single(CartPoleEnv, args.single_steps, args.seed)
+    results.append(("gymnasium CartPoleEnv, Python loop", ref))
+    results.append(("CartPoleModEnv, Python loop", bench_single(CartPoleModEnv, args.single_steps, args.seed)))
+    results.append(("BatchCartPoleMod B=1", bench_batch(1, args.batch1_calls, args.seed)))
+    for b in (400, 6400):
+        results.append((f"BatchCartPoleMod B={b}", bench_batch(b, max(1, args.batch_env_steps // b), args.seed)))
+    results.append(
+        (
+            "BatchCartPoleMod B=6400, 75% mask",
+            bench_batch(6400, max(1, args.batch_env_steps // 6400), args.seed, mask_fraction=0.75),
+        )
+    )
+
+    print(f"{'':38s} {'env-steps/s':>14s} {'vs gymnasium':>13s}")
+    for name, rate in results:
+        print(f"{name:38s} {rate:14,.0f} {rate / ref:12.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""Trajectory sets of a level >= 2 iteration (spec 4.3, 4.4), all in ONE batched rollout.
+
+Per start variant (from reset, or after a warm-up by an old model) an iteration needs one argmax
+set and, when annealing, three repulsion sets of the selected skills. The warm-ups run first
+(one batched old-model rollout per variant); then every copy of every set runs together.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.sampling.data import TrajectoryBatch
+from sb3_hlsl.sampling.rollout import rollout, warm_up_states
+
+EnvFactory = Callable[[int], BatchEnv]
+
+
+@dataclass(frozen=True)
+class StartVariant:
+    """Where the rollouts of a set start.
+
+    ``warm_level`` None: from reset. Otherwise the old model first runs a random grid skill of
+    ``warm_level`` for ``warm_top_steps`` top-level periods (None = its full horizon) and the
+    rollout starts where it ended (reset if it fell).
+    """
+
+    warm_level: int | None = None
+    warm_top_steps: int | None = None
+
+    @property
+    def name(self) -> str:
+        if self.warm_level is None:
+            return "reset"
+        steps = "" if self.warm_top_steps is None else f"x{self.warm_top_steps}"
+        return f"warm{self.warm_level}{steps}"
+
+
+FROM_RESET = StartVariant()
+
+
+def start_states(
+    variant: StartVariant,
+    n: int,
+    old: SkillHierarchy | None,
+    grid: Tensor,
+    env_factory: EnvFactory,
+    rng: np.random.Generator,
+    generator: torch.Generator,
+    code_pool_size: int | None = None,
+) -> tuple[np.ndarray | None, np.ndarray | None, int]:
+    """Start states for ``n`` copies: (states, usable mask, warm-up env steps); (None, None, 0) for reset."""
+    if variant.warm_level is None:
+        return None, None, 0
+    if old is None:
+        raise ValueError(f"start variant {variant.name} needs an old model")
+    pool = grid.shape[0] if code_pool_size is None else min(code_pool_size, grid.shape[0])
+    codes = grid[torch.from_numpy(rng.integers(0, pool, size=n))]
+    return warm_up_states(old, variant.warm_level, codes, env_factory(n), variant.warm_top_steps, generator)
+
+
+def sample_level_sets(
+    hierarchy: SkillHierarchy,
+    level: int,
+    skills: Tensor,
+    variants: Sequence[StartVariant],
+    n_repulsion_sets: int,
+    env_factory: EnvFactory,
+    rng: np.random.Generator,
+    generator: torch.Generator,
+    *,
+    old: SkillHierarchy | None = None,
+    grid: Tensor | None = None,
+    argmax_replace_prob: float = 0.0,
+    repulsion_prob: float = 0.5,
+    code_pool_size: int | None = None,
+) -> tuple[TrajectoryBatch, int]:
+    """Sample every set of an iteration. Row ``source`` = ``variant_index * (1 + n_rep) + set``.
+
+    Set 0 of each variant is the argmax set (or the random-sub-skill set when
+    ``argmax_replace_prob`` is 1), sets 1.. are repulsion sets. Returns (batch, env steps).
+    """
+    n = skills.shape[0]
+    per_variant = 1 + n_repulsion_sets
+    total = len(variants) * per_variant * n
+    z = skills.repeat(len(variants) * per_variant, 1)  # (total, latent)
+    prob = torch.tensor(
+        [argmax_replace_prob if s == 0 else repulsion_prob for _ in variants for s in range(per_variant)]
+    ).repeat_interleave(n)
+    source = torch.arange(len(variants) * per_variant).repeat_interleave(n)
+    states = None
+    usable = np.ones(total, dtype=bool)
+    env_steps = 0
+    if any(v.warm_level is not None for v in variants):
+        states = np.zeros((total, 0))
+        chunks = []
+        for k, variant in enumerate(variants):
+            rows = slice(k * per_variant * n, (k + 1) * per_variant * n)
+            if grid is None and variant.warm_level is not None:
+                raise ValueError("warm-up variants need the latent grid")
+            s, ok, steps = start_states(
+                variant, per_variant * n, old, grid if grid is not None else skills, env_factory, rng, generator,
+                code_pool_size,
+            )
+            env_steps += steps
+            chunks.append(s)
+            if ok is not None:
+                usable[rows] = ok
+        state_dim = next(c.shape[1] for c in chunks if c is not None)
+        states = np.concatenate([c if c is not None else np.zeros((per_variant * n, state_dim)) for c in chunks])
+        for k, variant in enumerate(variants):
+            if variant.warm_level is None:
+                usable[k * per_variant * n : (k + 1) * per_variant * n] = False
+    batch, _ = rollout(
+        hierarchy,
+        level,
+        z,
+        env_factory(total),
+        replace_prob=prob,
+        start_states=states,
+        start_mask=usable if states is not None else None,
+        generator=generator,
+    )
+    batch.source = source
+    return batch, env_steps + batch.n_steps

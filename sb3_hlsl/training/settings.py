@@ -1,0 +1,104 @@
+"""Algorithm hyper-parameters of HLSL training (spec section 4), the reference's values as defaults.
+
+The ``fix_*`` flags select the fixed behaviour for the reference bugs listed in spec section 6
+(all True by default; False replicates the reference). ``docs/deviations.md`` explains each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Everything the schedule engine needs besides the architecture and the schedule.
+
+    :param grid_points_per_dim: percentile grid points per latent dimension (20 -> 400 skills).
+    :param n_selected: size of the selected-skill list S per iteration (reference: the grid size, 400).
+    :param learning_rate: Adam learning rate (5e-3).
+    :param batch_size: VAE minibatch size (8).
+    :param grad_clip_value: element-wise gradient clamp applied first (100).
+    :param grad_clip_norm: global L2-norm clip applied after the clamp (500).
+    :param primitive_random_sequences: random-action sequences of the first primitive data (240).
+    :param primitive_rounds: rounds of [skill block, filler block] in the non-bootstrap sampler (20).
+    :param primitive_block: steps per block in that sampler (5).
+    :param bootstrap_buffer: old-model steps collected per skill in the bootstrap sampler (600).
+    :param bootstrap_level2_share: share of skills whose bootstrap states come from level 2 (0.4).
+    :param repulsion_prob: probability that a top-level sub-skill choice is replaced by a N(0, I)
+        draw in the repulsion sets (0.5).
+    :param logistic_epochs_primitive: epochs when training on all four primitive sets (5).
+    :param bootstrap_initial_epochs: epochs on the first bootstrapped primitive data (5).
+    :param logistic_epochs_level: epochs of the annealed level >= 2 iterations (8).
+    :param argmax_percentile: percentile of the from-reset argmax lengths that sets the cutoff (50).
+    :param warm_percentile: percentile for warm-up variants, capped by the from-reset cutoff (80).
+    :param length_floor_ratio: the length floor of the selection weights is
+        min(median, ratio * horizon): 50 of 70 at level 2, 350 of 490 at level 3 (5/7).
+    :param selection_warmup_top_steps: top-level periods of the old-model warm-up before a
+        bootstrapped selection rollout (3, i.e. 147 steps at level 3).
+    :param warmup_top_steps: top-level periods of the bootstrap-level warm-ups of the level >= 2
+        variants (4 and 7, i.e. 196 and 343 steps at level 3).
+    :param fix_mask_padding: bug a, mask padded positions out of the loss.
+    :param fix_cap_edge_flips: bug b, cap the bootstrap edge flips at the 10 edge slots.
+    :param fix_full_grid_draws: bug d, draw warm-up grid codes over the full grid and drop a random
+        surplus of the resampled list instead of its trailing grid points.
+    :param fix_random_bootstrap_split: bug e, randomise which skills use level-2 bootstrap states.
+    :param skip_discarded_sampling: bug g, do not sample data that would be thrown away.
+    """
+
+    grid_points_per_dim: int = 20
+    n_selected: int | None = None
+    learning_rate: float = 5e-3
+    batch_size: int = 8
+    grad_clip_value: float = 100.0
+    grad_clip_norm: float = 500.0
+    primitive_random_sequences: int = 240
+    primitive_rounds: int = 20
+    primitive_block: int = 5
+    bootstrap_buffer: int = 600
+    bootstrap_level2_share: float = 0.4
+    repulsion_prob: float = 0.5
+    logistic_epochs_primitive: int = 5
+    bootstrap_initial_epochs: int = 5
+    logistic_epochs_level: int = 8
+    argmax_percentile: float = 50.0
+    warm_percentile: float = 80.0
+    length_floor_ratio: float = 5.0 / 7.0
+    selection_warmup_top_steps: int = 3
+    warmup_top_steps: tuple[int, ...] = (4, 7)
+    fix_mask_padding: bool = True
+    fix_cap_edge_flips: bool = True
+    fix_full_grid_draws: bool = True
+    fix_random_bootstrap_split: bool = True
+    skip_discarded_sampling: bool = True
+
+    def __post_init__(self) -> None:
+        positive_ints = (
+            "grid_points_per_dim", "batch_size", "primitive_random_sequences", "primitive_rounds",
+            "primitive_block", "bootstrap_buffer", "logistic_epochs_primitive", "bootstrap_initial_epochs",
+            "logistic_epochs_level", "selection_warmup_top_steps",
+        )
+        for name in positive_ints:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.n_selected is not None and self.n_selected < 1:
+            raise ValueError(f"n_selected must be None or >= 1, got {self.n_selected!r}")
+        for name in ("learning_rate", "grad_clip_value", "grad_clip_norm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        for name in ("argmax_percentile", "warm_percentile"):
+            if not 0.0 <= getattr(self, name) <= 100.0:
+                raise ValueError(f"{name} must be in [0, 100], got {getattr(self, name)!r}")
+        if not self.warmup_top_steps or any(int(n) < 1 for n in self.warmup_top_steps):
+            raise ValueError(f"warmup_top_steps must be positive integers, got {self.warmup_top_steps!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def field_names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]

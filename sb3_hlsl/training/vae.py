@@ -1,0 +1,150 @@
+"""One training call of a level's VAE on a data set (spec 4.6 - 4.8): epochs of minibatch ELBO steps."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.sampling.data import TrajectoryBatch
+from sb3_hlsl.training.beta import BetaSchedule, n_batches
+from sb3_hlsl.training.loss import default_tail_length, elbo_loss, kl_standard_normal, loss_position_weights
+
+StepHook = Callable[[dict[str, float]], None]
+
+
+class NonFiniteLossError(RuntimeError):
+    """The loss or a gradient became NaN/inf; training stopped before the parameters were corrupted."""
+
+
+@dataclass
+class TrainStats:
+    """Per-sample means over a training call (the reference logs loss / NLL / KL per sample)."""
+
+    gradient_steps: int = 0
+    samples: int = 0
+    loss: float = 0.0
+    reconstruction: float = 0.0
+    kl: float = 0.0
+    beta: float = 0.0
+    grad_norm: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in self.__dict__.items()}
+
+
+def freeze_all_but(hierarchy: SkillHierarchy, level: int) -> None:
+    """Only the trained level's parameters get gradients (lower levels still pass them through)."""
+    for p in hierarchy.parameters():
+        p.requires_grad_(False)
+    for p in hierarchy.level_parameters(level):
+        p.requires_grad_(True)
+
+
+def make_optimizer(hierarchy: SkillHierarchy, level: int, learning_rate: float) -> torch.optim.Optimizer:
+    """Adam on the level's parameters (the reference's AdamW with weight decay 0)."""
+    return torch.optim.Adam(list(hierarchy.level_parameters(level)), lr=learning_rate)
+
+
+def elbo_terms(
+    hierarchy: SkillHierarchy,
+    level: int,
+    batch: TrajectoryBatch,
+    eps: Tensor,
+    mask_padding: bool = True,
+    beta: float = 1.0,
+):
+    """Encode, reparameterise with ``eps`` (B, latent), decode teacher-forced: the ELBO terms of ``batch``."""
+    if level == 1:
+        mu, logvar = hierarchy.encode(1, batch.observations, actions=batch.actions)
+        lengths = None
+        horizon = batch.horizon
+    else:
+        mu, logvar = hierarchy.encode(level, batch.observations, lengths=batch.lengths)
+        lengths = batch.lengths
+        horizon = hierarchy.horizon(level)
+    z = mu + torch.exp(0.5 * logvar) * eps
+    log_prob = hierarchy.log_probs(level, batch.observations, batch.actions, z)  # (B, T) float64
+    normal_w, tail_w = loss_position_weights(lengths, horizon, default_tail_length(level), mask_padding)
+    kl = kl_standard_normal(mu, logvar)
+    return elbo_loss(log_prob, normal_w, tail_w, kl, beta)
+
+
+def train_vae(
+    hierarchy: SkillHierarchy,
+    level: int,
+    data: TrajectoryBatch,
+    epochs: int,
+    beta_mode: str,
+    optimizer: torch.optim.Optimizer,
+    generator: torch.Generator,
+    *,
+    batch_size: int = 8,
+    clip_value: float = 100.0,
+    clip_norm: float = 500.0,
+    mask_padding: bool = True,
+    on_step: StepHook | None = None,
+) -> TrainStats:
+    """Train level ``level`` on ``data`` for ``epochs`` epochs (reshuffled each epoch).
+
+    Beta follows ``beta_mode`` ("logistic" restarts at every call; "const" is 1). Each step clips
+    gradients element-wise to [-clip_value, clip_value], then to global norm ``clip_norm``.
+    Raises :class:`NonFiniteLossError` BEFORE the optimiser step if the loss or a gradient is not
+    finite, so the parameters stay the last good ones.
+    """
+    n = len(data)
+    if n == 0:
+        raise ValueError(f"level-{level} training got an empty data set (every trajectory was filtered out)")
+    freeze_all_but(hierarchy, level)
+    hierarchy.train()
+    per_epoch = n_batches(n, batch_size)
+    schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size)  # type: ignore[arg-type]
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    stats = TrainStats()
+    step = 0
+    for _epoch in range(epochs):
+        order = torch.randperm(n, generator=generator)
+        for k in range(per_epoch):
+            idx = order[k * batch_size : (k + 1) * batch_size]
+            batch = data.select(idx)
+            beta = schedule(step)
+            eps = torch.randn(len(idx), hierarchy.latent_dim, generator=generator)
+            terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta)
+            optimizer.zero_grad(set_to_none=True)
+            terms.total.backward()
+            for p in params:
+                if p.grad is not None:
+                    p.grad.clamp_(-clip_value, clip_value)
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, clip_norm))
+            if not (torch.isfinite(terms.total) and grad_norm == grad_norm and grad_norm != float("inf")):
+                raise NonFiniteLossError(
+                    f"level-{level} loss became {float(terms.total)} (gradient norm {grad_norm}) at step {step}; "
+                    "the parameters were not updated"
+                )
+            optimizer.step()
+            step += 1
+            b = len(idx)
+            stats.gradient_steps += 1
+            stats.samples += b
+            stats.loss += float(terms.total.detach())
+            stats.reconstruction += float(terms.reconstruction.detach())
+            stats.kl += float(terms.kl.detach())
+            stats.beta = beta
+            stats.grad_norm = grad_norm
+            if on_step is not None:
+                on_step({
+                    "loss": float(terms.total.detach()) / b,
+                    "reconstruction": float(terms.reconstruction.detach()) / b,
+                    "kl": float(terms.kl.detach()) / b,
+                    "elbo": -(float(terms.reconstruction.detach()) + float(terms.kl.detach())) / b,
+                    "beta": beta,
+                    "grad_norm": grad_norm,
+                })
+    if stats.samples:
+        for name in ("loss", "reconstruction", "kl"):
+            setattr(stats, name, getattr(stats, name) / stats.samples)
+    hierarchy.eval()
+    return stats
