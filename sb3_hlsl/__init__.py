@@ -4,6 +4,27 @@ Importing the package registers the ``CartPole-mod`` and ``CartPole-mod-eval`` e
 """
 
 from sb3_hlsl import envs  # noqa: F401  (registers the environments)
+from sb3_hlsl.envs import BatchCartPoleMod, CartPoleModEnv, make_batch_env
+from sb3_hlsl.hlsl import HLSL, HLSLPolicy, MlpPolicy, TrainingDivergedError
+from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
+from sb3_hlsl.training.schedule import Phase, build_schedule, default_schedule, quick_schedule
+from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.version import __version__
 
-__all__ = ["__version__"]
+__all__ = [
+    "HLSL",
+    "BatchCartPoleMod",
+    "CartPoleModEnv",
+    "HLSLPolicy",
+    "HierarchyConfig",
+    "MlpPolicy",
+    "Phase",
+    "SkillHierarchy",
+    "TrainSettings",
+    "TrainingDivergedError",
+    "__version__",
+    "build_schedule",
+    "default_schedule",
+    "make_batch_env",
+    "quick_schedule",
+]

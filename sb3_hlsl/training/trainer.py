@@ -154,6 +154,17 @@ class HLSLTrainer:
     def n_selected(self) -> int:
         return self.settings.n_selected or len(self.grid)
 
+    def restart(self) -> None:
+        """Go back to the first phase (the weights stay as they are) and zero the step counters."""
+        self.phase_index = 0
+        self.iteration = 0
+        self.env_steps = 0
+        self.gradient_steps = 0
+        self._phase = None
+        self._cycle_model = None
+        self._cycle_of_model = None
+        self._reset_batch = None
+
     def run(
         self,
         hooks: TrainerHooks | None = None,
