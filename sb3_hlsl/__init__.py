@@ -10,6 +10,7 @@ from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.training.schedule import Phase, build_schedule, default_schedule, quick_schedule
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.version import __version__
+from sb3_hlsl.wrappers import SkillWrapper
 
 __all__ = [
     "HLSL",
@@ -20,6 +21,7 @@ __all__ = [
     "MlpPolicy",
     "Phase",
     "SkillHierarchy",
+    "SkillWrapper",
     "TrainSettings",
     "TrainingDivergedError",
     "__version__",

@@ -66,3 +66,12 @@ if CARTPOLE_MOD_EVAL_ID not in gym.registry:
         max_episode_steps=2400,
         kwargs=dict(CARTPOLE_MOD_EVAL_KWARGS),
     )
+
+# Downstream tasks (sb3_hlsl.envs.tasks): reward wrappers on CartPole-mod, same spaces and 1000-step episodes.
+_TASK_ENTRY_POINTS = {
+    "CartPole-mod-travel": "sb3_hlsl.envs.tasks:make_travel_env",
+    "CartPole-mod-speed": "sb3_hlsl.envs.tasks:make_speed_env",
+}
+for _task_id, _task_entry_point in _TASK_ENTRY_POINTS.items():
+    if _task_id not in gym.registry:
+        gym.register(id=_task_id, entry_point=_task_entry_point, max_episode_steps=1000)

@@ -280,8 +280,13 @@ def make_batch_env(
     env: gym.Env | str | EnvFactory | BatchEnv,
     num_envs: int,
     seed: int | None = None,
+    time_limit: bool = True,
 ) -> BatchEnv:
     """A ``BatchEnv`` of ``num_envs`` copies of ``env``.
+
+    ``time_limit=False`` drops the ``TimeLimit`` of the CartPole-mod fast path: HLSL's training
+    rollouts restart from set states and never need the episode cap (spec 1.1), and a 4-level
+    skill (3430 steps) is longer than CartPole-mod's 1000-step limit.
 
     CartPole-mod (a :class:`CartPoleModEnv`, possibly wrapped, or an id that makes one) gets the
     vectorised :class:`BatchCartPoleMod` with the same thresholds and the smallest ``TimeLimit`` of the
@@ -296,12 +301,13 @@ def make_batch_env(
     if isinstance(env, str):
         probe = gym.make(env)
         try:
-            return make_batch_env(probe, num_envs, seed)
+            return make_batch_env(probe, num_envs, seed, time_limit)
         finally:
             probe.close()
     if isinstance(env, gym.Env):
         if isinstance(env.unwrapped, CartPoleModEnv):
-            return BatchCartPoleMod.from_env(env, num_envs, seed=seed, max_episode_steps=_time_limit(env))
+            limit = _time_limit(env) if time_limit else None
+            return BatchCartPoleMod.from_env(env, num_envs, seed=seed, max_episode_steps=limit)
         _check_spaces(env)
         spec = env.spec
         if spec is None:

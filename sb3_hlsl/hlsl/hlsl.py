@@ -217,7 +217,8 @@ class HLSL(BaseAlgorithm):
             "primitive_rounds": primitive_rounds, "primitive_block": primitive_block,
             "bootstrap_buffer": bootstrap_buffer or (QUICK_SETTINGS["bootstrap_buffer"] if quick else 600),
             "bootstrap_level2_share": bootstrap_level2_share, "repulsion_prob": repulsion_prob,
-            "logistic_epochs_primitive": logistic_epochs_primitive, "bootstrap_initial_epochs": bootstrap_initial_epochs,
+            "logistic_epochs_primitive": logistic_epochs_primitive,
+            "bootstrap_initial_epochs": bootstrap_initial_epochs,
             "logistic_epochs_level": logistic_epochs_level, "argmax_percentile": argmax_percentile,
             "warm_percentile": warm_percentile, "length_floor_ratio": length_floor_ratio,
             "selection_warmup_top_steps": selection_warmup_top_steps, "warmup_top_steps": tuple(warmup_top_steps),
@@ -431,7 +432,7 @@ class HLSL(BaseAlgorithm):
         return self.policy.predict(observation, state, episode_start, deterministic, skill=skill, level=level)
 
     @property
-    def hierarchy(self):  # noqa: ANN201
+    def hierarchy(self):
         """The trained :class:`~sb3_hlsl.model.hierarchy.SkillHierarchy`."""
         return self.policy.hierarchy
 

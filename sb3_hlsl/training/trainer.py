@@ -325,7 +325,7 @@ class HLSLTrainer:
         """A batch of ``n`` env copies, re-seeded from the run's generator (so runs are reproducible)."""
         env = self._envs.get(n)
         if env is None:
-            env = make_batch_env(self.env_template, n)
+            env = make_batch_env(self.env_template, n, time_limit=False)
             self._envs[n] = env
         env.seed(int(self.rng.integers(2**31)))
         return env
@@ -338,7 +338,9 @@ class HLSLTrainer:
         """Grid codes for warm-ups: the full grid (fix d) or, as the reference, its first |S| points."""
         return None if self.settings.fix_full_grid_draws else n_selected
 
-    def _primitive_sets(self, phase: Phase, skills: Tensor, n_sets: int) -> tuple[TrajectoryBatch, int, np.ndarray | None]:
+    def _primitive_sets(
+        self, phase: Phase, skills: Tensor, n_sets: int
+    ) -> tuple[TrajectoryBatch, int, np.ndarray | None]:
         s = self.settings
         if phase.bootstrap is None:
             batch, steps = nonbootstrap_pairs(
@@ -369,7 +371,7 @@ class HLSLTrainer:
     def _select_level(self, phase: Phase, hooks: TrainerHooks) -> Tensor:
         """Score every grid skill by exp(KL) x max(T - floor, 0)^2 of one argmax rollout and resample."""
         level = phase.level
-        if phase.bootstrap is None and self._reset_batch is not None:
+        if phase.bootstrap is None and self._reset_batch is not None and self.settings.skip_discarded_sampling:
             batch = self._reset_batch  # the diagnostics rollouts of this very model (fix g)
         else:
             variant = FROM_RESET if phase.bootstrap is None else StartVariant(
@@ -437,7 +439,9 @@ class HLSLTrainer:
             mask_padding=s.fix_mask_padding, on_step=on_step,
         )
 
-    def _grid_diagnostics(self, level: int, hooks: TrainerHooks) -> tuple[SkillMetrics, np.ndarray, np.ndarray, np.ndarray]:
+    def _grid_diagnostics(
+        self, level: int, hooks: TrainerHooks
+    ) -> tuple[SkillMetrics, np.ndarray, np.ndarray, np.ndarray]:
         """Skill metrics and grid posteriors of the current model, from argmax grid rollouts from reset."""
         env = self._env(len(self.grid))
         batch, _ = rollout(self.hierarchy, level, self.grid, env, generator=self.generator)
@@ -475,6 +479,7 @@ class HLSLTrainer:
             "cycle_of_model": -2 if self._cycle_of_model is None else self._cycle_of_model,
             "cycle_model": None if self._cycle_model is None else self._cycle_model.state_dict(),
             "phase": None,
+            "reset_batch": None if self._reset_batch is None else _batch_to_dict(self._reset_batch),
         }
         if phase is not None:
             out["phase"] = {
@@ -503,7 +508,8 @@ class HLSLTrainer:
             self._cycle_model = self._frozen_copy()
             self._cycle_model.load_state_dict(state["cycle_model"])
         self._phase = None
-        self._reset_batch = None
+        saved_batch = state.get("reset_batch")
+        self._reset_batch = None if saved_batch is None else _batch_from_dict(saved_batch)
         saved = state["phase"]
         if saved is not None and not self.done:
             phase = self.schedule[self.phase_index]

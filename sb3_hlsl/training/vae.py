@@ -121,7 +121,7 @@ def train_vae(
             grad_norm = float(torch.nn.utils.clip_grad_norm_(params, clip_norm))
             if not (torch.isfinite(terms.total) and grad_norm == grad_norm and grad_norm != float("inf")):
                 raise NonFiniteLossError(
-                    f"level-{level} loss became {float(terms.total)} (gradient norm {grad_norm}) at step {step}; "
+                    f"level-{level} loss became {float(terms.total.detach())} (gradient norm {grad_norm}) at step {step}; "
                     "the parameters were not updated"
                 )
             optimizer.step()

@@ -1,0 +1,461 @@
+"""The ``sb3-hlsl`` command line: train a skill hierarchy, report on it, render its skills.
+
+::
+
+    sb3-hlsl train  [--env CartPole-mod] [--seed 0] [--out runs/NAME] [--levels 3]
+                    [--schedule default|quick] [--resume] [--force] [--no-progress]
+    sb3-hlsl report MODEL.zip [--out DIR] [--grid 20] [--env ID]
+    sb3-hlsl render MODEL.zip [--level L] [--grid 5] [--out FILE.mp4] [--steps N] [--fps 50]
+
+``train`` is the main job: a run folder holds everything about one run (``run.json`` with its
+settings, ``tb/`` TensorBoard logs, ``checkpoints/`` after every phase, ``model.zip``, and the
+report), so a run is resumable and inspectable from its folder alone. Runs take hours with the
+default schedule, so interrupting (Ctrl-C) is normal: HLSL saves ``checkpoints/interrupted.zip``
+and ``train --resume`` continues from it (or from the last phase checkpoint).
+
+Errors a user can cause (unknown env, wrong model file, a missing level, an existing run folder)
+are ONE line on stderr, ``sb3-hlsl: error: ...``, and exit code 2 -- never a traceback; a
+diverged run exits 1, an interrupted one 130 (the shell convention for SIGINT).
+:func:`main` returns the exit code instead of exiting, so tests can call it directly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import os
+import pathlib
+import shutil
+import sys
+import warnings
+import zipfile
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+__all__ = ["CLIError", "build_parser", "main"]
+
+PROG = "sb3-hlsl"
+DEFAULT_ENV = "CartPole-mod"
+RUN_FILE = "run.json"
+#: exit codes
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class CLIError(Exception):
+    """A problem the user can fix: printed as one line, ``sb3-hlsl: error: <message>``, exit code ``code``."""
+
+    def __init__(self, message: str, code: int = EXIT_USAGE) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of printing usage + exiting, so every error is one line from :func:`main`."""
+
+    def error(self, message: str) -> NoReturn:
+        raise CLIError(f"{message} (see '{self.prog} --help')")
+
+
+# ---------------------------------------------------------------------------------------------- parser
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (``sb3-hlsl --help`` shows its subcommands)."""
+    parser = _Parser(
+        prog=PROG,
+        description="HLSL: unsupervised hierarchical skill discovery for Stable-Baselines3.",
+        epilog="Run 'sb3-hlsl COMMAND --help' for the options of a command.",
+    )
+    from sb3_hlsl.version import __version__
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    train = sub.add_parser(
+        "train",
+        help="train a skill hierarchy (checkpoints, TensorBoard logs, model.zip and a report in one folder)",
+        description="Train HLSL on an env. OUT gets run.json, tb/ (TensorBoard), checkpoints/ (after every "
+        "phase), model.zip and the report (report.md, metrics.json, atlas and latent-map PNGs). "
+        "Ctrl-C saves checkpoints/interrupted.zip; continue with --resume.",
+    )
+    train.add_argument("--env", default=None, help=f"Gymnasium env id (default {DEFAULT_ENV}; on --resume: the run's)")
+    train.add_argument("--seed", type=int, default=None, help="random seed (default 0; on --resume: the run's)")
+    train.add_argument("--out", default=None, help="run folder (default runs/hlsl-<env>-seed<seed>)")
+    train.add_argument("--levels", type=_positive, default=3, help="number of skill levels (default 3)")
+    train.add_argument("--schedule", choices=("default", "quick"), default="default",
+                       help="'default': the paper's schedule (hours); 'quick': one short iteration per phase "
+                       "(a minute: smoke tests and demos)")
+    mode = train.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="continue the run in OUT from checkpoints/latest.zip or interrupted.zip (the newer)")
+    mode.add_argument("--force", action="store_true", help="start over in an OUT that already holds a run")
+    train.add_argument("--no-progress", action="store_true",
+                       help="no progress bar; print one line per training iteration instead")
+    adv = train.add_argument_group("advanced (small values make fast smoke runs)")
+    adv.add_argument("--grid-points", type=_positive, default=None,
+                     help="training grid points per latent dimension (default 20; quick schedule 5)")
+    adv.add_argument("--report-grid", type=_positive, default=20,
+                     help="metrics grid points per latent dimension of the final report (default 20)")
+    adv.add_argument("--atlas-grid", type=_positive, default=7,
+                     help="atlas grid points per latent dimension (default 7)")
+    adv.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    train.set_defaults(handler=_cmd_train)
+
+    report = sub.add_parser(
+        "report",
+        help="skill metrics per level, a skill atlas and latent maps of a saved model",
+        description="Measure every level of a saved model (one argmax rollout per grid skill from reset) and "
+        "write report.md, metrics.json, atlas_level<L>.png and latent_map_level<L>.png.",
+    )
+    report.add_argument("model", metavar="MODEL.zip", help="an HLSL model zip (or a run folder holding model.zip)")
+    report.add_argument("--out", default=None, help="output folder (default: the model's folder)")
+    report.add_argument("--grid", type=_positive, default=20, help="grid points per latent dimension (default 20)")
+    report.add_argument("--atlas-grid", type=_positive, default=7,
+                        help="atlas grid points per latent dimension (default 7)")
+    report.add_argument("--env", default=None,
+                        help=f"env to measure in (default: the run's env from run.json, else {DEFAULT_ENV})")
+    report.add_argument("--seed", type=int, default=0, help="reset seed of the rollouts (default 0)")
+    report.add_argument("--no-images", action="store_true", help="numbers only (no Matplotlib needed)")
+    report.set_defaults(handler=_cmd_report)
+
+    render = sub.add_parser(
+        "render",
+        help="an mp4 of a grid of skills side by side (plus a PNG of its last frame)",
+        description="Run a grid of one level's skills from reset in the evaluation env and write an mp4 with "
+        "one labelled tile per skill (frozen, red, when it falls), and FILE_frame.png.",
+    )
+    render.add_argument("model", metavar="MODEL.zip", help="an HLSL model zip (or a run folder holding model.zip)")
+    render.add_argument("--level", type=_positive, default=None, help="skill level (default: the top level)")
+    render.add_argument("--grid", type=_positive, default=5, help="tiles per latent dimension (default 5)")
+    render.add_argument("--out", default=None,
+                        help="mp4 file (default: skills_level<L>.mp4 next to the model)")
+    render.add_argument("--steps", type=_positive, default=None,
+                        help="steps to run (default: the level's horizon, at least 2 s of video)")
+    render.add_argument("--fps", type=_positive, default=50, help="frames per second (default 50, real time)")
+    render.add_argument("--env", default=None, help="env to render in (default CartPole-mod-eval)")
+    render.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
+    render.set_defaults(handler=_cmd_render)
+    return parser
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+def _quiet_imports() -> None:
+    """Keep third-party chatter (pygame's banner, tqdm's experimental warning) out of the terminal."""
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    try:
+        from tqdm import TqdmExperimentalWarning
+
+        warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
+    except ImportError:
+        pass
+
+
+def _check_env_id(env_id: str) -> None:
+    """Refuse unknown env ids up front, with a suggestion, instead of a Gymnasium traceback mid-run."""
+    import gymnasium as gym
+
+    import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
+
+    try:
+        gym.spec(env_id)
+    except gym.error.Error:
+        close = difflib.get_close_matches(env_id, list(gym.registry), n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise CLIError(f"unknown env id {env_id!r}{hint}") from None
+
+
+def _read_run_file(folder: pathlib.Path) -> dict[str, Any]:
+    path = folder / RUN_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _model_run_info(model_path: pathlib.Path) -> dict[str, Any]:
+    """run.json of the run a model belongs to: next to it (model.zip) or one up (checkpoints/*.zip)."""
+    return _read_run_file(model_path.parent) or _read_run_file(model_path.parent.parent)
+
+
+def _resolve_model(text: str) -> pathlib.Path:
+    """A model zip path (a run folder means its model.zip), checked to be an HLSL zip."""
+    from sb3_hlsl.hlsl.hlsl import check_hlsl_zip
+
+    path = pathlib.Path(text)
+    if path.is_dir():
+        if not (path / "model.zip").is_file():
+            raise CLIError(f"{text!r} is a folder without a model.zip")
+        path = path / "model.zip"
+    elif not path.exists() and path.suffix == "" and path.with_suffix(".zip").exists():
+        path = path.with_suffix(".zip")
+    try:
+        check_hlsl_zip(path)
+    except (FileNotFoundError, ValueError, zipfile.BadZipFile) as err:
+        raise CLIError(str(err)) from None
+    return path
+
+
+def _load_model(path: pathlib.Path, env: Any = None, **kwargs: Any) -> Any:
+    """HLSL.load with SB3's failures (a damaged or incompatible zip, a space mismatch) as one-line errors."""
+    from sb3_hlsl.hlsl.hlsl import HLSL
+
+    try:
+        return HLSL.load(path, env=env, **kwargs)
+    except (ValueError, KeyError, RuntimeError, zipfile.BadZipFile, EOFError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CLIError(f"cannot load {str(path)!r}: {first}") from None
+
+
+def _check_env_fits(model: Any, env_id: str) -> None:
+    """The env must give the observations and actions the model was trained on."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    try:
+        if env.observation_space.shape != model.observation_space.shape or env.action_space != model.action_space:
+            raise CLIError(
+                f"env {env_id!r} (observations {env.observation_space.shape}, actions {env.action_space}) does not "
+                f"fit the model (observations {model.observation_space.shape}, actions {model.action_space})"
+            )
+    finally:
+        env.close()
+
+
+def _check_level(model: Any, level: int, model_path: pathlib.Path) -> None:
+    if not 1 <= level <= model.n_levels:
+        raise CLIError(f"{str(model_path)!r} has levels 1 to {model.n_levels}, not level {level}")
+
+
+def _print_report(report: Any) -> None:
+    from sb3_hlsl.evaluation.report import metrics_table
+
+    print(metrics_table(report.metrics))
+    for note in report.notes:
+        print(f"note: {note}", file=sys.stderr)
+    print(f"report: {report.markdown_path}  (metrics: {report.metrics_path})")
+
+
+def _shell_quote(text: str) -> str:
+    import shlex
+
+    return shlex.quote(text)
+
+
+# ---------------------------------------------------------------------------------------------- train
+def _iteration_printer() -> Any:
+    """A callback printing one line per training iteration (used instead of the progress bar)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class IterationPrinter(BaseCallback):
+        def _on_step(self) -> bool:
+            record = self.locals.get("record")
+            if record is not None:
+                m = record.metrics
+                print(
+                    f"level {record.phase.level} | phase {record.phase_index:2d} iteration {record.iteration:2d} | "
+                    f"loss {record.train.loss:9.3f} | median length {m.median_length:6.1f}/{m.max_length} | "
+                    f"success {m.success_rate:5.1%} | env steps {record.env_steps}",
+                    flush=True,
+                )
+            return True
+
+    return IterationPrinter()
+
+
+def _progress_available() -> bool:
+    import importlib.util
+
+    return all(importlib.util.find_spec(name) is not None for name in ("tqdm", "rich"))
+
+
+def _newest_checkpoint(checkpoints: pathlib.Path) -> pathlib.Path | None:
+    candidates = [p for p in (checkpoints / "latest.zip", checkpoints / "interrupted.zip") if p.is_file()]
+    return max(candidates, key=lambda p: p.stat().st_mtime_ns) if candidates else None
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    from sb3_hlsl.hlsl.hlsl import HLSL, TrainingDivergedError
+
+    if args.out is not None:
+        out = pathlib.Path(args.out)
+        info = _read_run_file(out) if args.resume else {}
+    else:
+        info = {}
+    env_id = args.env or info.get("env") or DEFAULT_ENV
+    seed = args.seed if args.seed is not None else int(info.get("seed", 0))
+    if args.out is None:
+        out = pathlib.Path("runs") / f"hlsl-{env_id.replace('/', '_').replace(':', '_')}-seed{seed}"
+        if args.resume:
+            info = _read_run_file(out)
+    _check_env_id(env_id)
+    checkpoints, tb = out / "checkpoints", out / "tb"
+    model_file = out / "model.zip"
+    holds_run = model_file.exists() or checkpoints.exists()
+
+    if args.resume:
+        start = _newest_checkpoint(checkpoints)
+        if start is None:
+            raise CLIError(
+                f"nothing to resume in {str(out)!r}: no checkpoints/latest.zip or checkpoints/interrupted.zip"
+            )
+        from sb3_hlsl.hlsl.hlsl import check_hlsl_zip
+
+        try:
+            check_hlsl_zip(start)
+        except (FileNotFoundError, ValueError) as err:
+            raise CLIError(str(err)) from None
+        model = _load_model(start, env=gym.make(env_id), checkpoint_dir=str(checkpoints), tensorboard_log=str(tb))
+        t = model.trainer
+        print(f"resuming {out} from {start.relative_to(out)}: phase {t.phase_index + 1}/{len(t.schedule)}, "
+              f"{model.num_timesteps} env steps so far", flush=True)
+    else:
+        if holds_run and not args.force:
+            raise CLIError(
+                f"{str(out)!r} already holds a run (model.zip or checkpoints/); continue it with --resume or start "
+                "over with --force"
+            )
+        try:
+            model = HLSL(
+                env_id, n_levels=args.levels, schedule=args.schedule, seed=seed, verbose=0,
+                grid_points_per_dim=args.grid_points, checkpoint_dir=str(checkpoints), tensorboard_log=str(tb),
+            )
+        except (ValueError, TypeError) as err:
+            raise CLIError(str(err).splitlines()[0]) from None
+        if args.force:  # only once the new run is known to start: a stale checkpoint must not be resumed later
+            shutil.rmtree(checkpoints, ignore_errors=True)
+            if model_file.exists():
+                model_file.unlink()
+        out.mkdir(parents=True, exist_ok=True)
+        run = {"env": env_id, "seed": seed, "levels": args.levels, "schedule": args.schedule,
+               "grid_points": args.grid_points}
+        (out / RUN_FILE).write_text(json.dumps(run, indent=2) + "\n")
+        print(f"training HLSL on {env_id} (seed {seed}, {args.levels} levels, {args.schedule} schedule: "
+              f"{len(model.schedule)} phases) in {out}", flush=True)
+        print(f"follow it with: tensorboard --logdir {_shell_quote(str(tb))}", flush=True)
+
+    progress = not args.no_progress and _progress_available()
+    if not args.no_progress and not progress:
+        print("note: no progress bar (needs tqdm and rich: pip install \"sb3-hlsl[extra]\")", file=sys.stderr)
+    try:
+        model.learn(
+            callback=None if progress else _iteration_printer(),
+            progress_bar=progress,
+            reset_num_timesteps=not args.resume,
+        )
+    except KeyboardInterrupt:
+        again = f"{PROG} train --out {_shell_quote(str(out))} --resume"
+        print(f"{PROG}: interrupted; {checkpoints / 'interrupted.zip'} holds the last completed iteration. "
+              f"Resume with: {again}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except TrainingDivergedError as err:
+        raise CLIError(f"training diverged: {str(err).splitlines()[0]}", EXIT_FAILED) from None
+
+    model.save(model_file)
+    print(f"model: {model_file}  ({model.num_timesteps} env steps)", flush=True)
+    if args.no_report:
+        return EXIT_OK
+    from sb3_hlsl.evaluation.report import write_report
+
+    try:
+        report = write_report(model.hierarchy, out, env_id, model_path=model_file,
+                              grid_points=args.report_grid, atlas_points=args.atlas_grid)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted while writing the report; the model is saved: "
+              f"{PROG} report {_shell_quote(str(model_file))}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    _print_report(report)
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------------------------- report
+def _cmd_report(args: argparse.Namespace) -> int:
+    from sb3_hlsl.evaluation.report import write_report
+
+    path = _resolve_model(args.model)
+    env_id = args.env or _model_run_info(path).get("env") or DEFAULT_ENV
+    _check_env_id(env_id)
+    model = _load_model(path)
+    _check_env_fits(model, env_id)
+    out = pathlib.Path(args.out) if args.out is not None else path.parent
+    report = write_report(model.hierarchy, out, env_id, model_path=path, grid_points=args.grid,
+                          atlas_points=args.atlas_grid, seed=args.seed, images=not args.no_images)
+    _print_report(report)
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------------------------- render
+def _cmd_render(args: argparse.Namespace) -> int:
+    from gymnasium.error import DependencyNotInstalled
+
+    from sb3_hlsl.evaluation.video import EVAL_ENV_ID, skill_video
+
+    path = _resolve_model(args.model)
+    env_id = args.env or EVAL_ENV_ID
+    _check_env_id(env_id)
+    model = _load_model(path)
+    _check_env_fits(model, env_id)
+    level = args.level if args.level is not None else model.n_levels
+    _check_level(model, level, path)
+    out = pathlib.Path(args.out) if args.out is not None else path.parent / f"skills_level{level}.mp4"
+    if out.suffix.lower() != ".mp4":
+        raise CLIError(f"--out must be an .mp4 file, got {str(out)!r}")
+    try:
+        result = skill_video(model.hierarchy, level, out, env_id=env_id, points_per_dim=args.grid,
+                             steps=args.steps, fps=args.fps, seed=args.seed)
+    except DependencyNotInstalled as err:
+        raise CLIError(str(err), EXIT_FAILED) from None
+    except ValueError as err:
+        raise CLIError(str(err)) from None
+    fell = int((result.lengths < result.n_frames - 1).sum())
+    print(f"video: {result.video}  ({result.n_frames} frames at {args.fps} fps, {result.size[0]}x{result.size[1]}, "
+          f"{len(result.lengths)} skills, {fell} fell)")
+    print(f"frame: {result.frame}")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------------------------- main
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0 ok, 1 failed, 2 bad input, 130 interrupted)."""
+    _quiet_imports()
+    parser = build_parser()
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except CLIError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return err.code
+    except SystemExit as exc:  # --help / --version
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
+    if getattr(args, "handler", None) is None:
+        parser.print_help()
+        return EXIT_USAGE
+    if "OMP_NUM_THREADS" not in os.environ:
+        import torch
+
+        # The work is small sequential steps: one thread is as fast and leaves the machine usable.
+        torch.set_num_threads(1)
+    try:
+        return int(args.handler(args))
+    except CLIError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return err.code
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

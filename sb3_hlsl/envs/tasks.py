@@ -1,0 +1,165 @@
+"""Downstream tasks on CartPole-mod: rewards that need the cart to travel while the pole stays up.
+
+HLSL learns its skills with no reward; these tasks measure whether those skills help a downstream
+agent (:class:`~sb3_hlsl.wrappers.SkillWrapper` + PPO/SAC) compared with flat RL on the primitive
+actions. Both are reward wrappers on top of an unchanged CartPole-mod: the observation and action
+spaces and the dynamics are CartPole-mod's, so a model trained on CartPole-mod accepts them, and
+the pole still falls (``terminated``) past 45 degrees. Definitions (fixed; see docs/benchmarks.md):
+
+``CartPole-mod-travel`` (:class:`TravelTask`, sparse)
+    Reward +1 on the first step with ``x >= 10`` m (the cart starts within 0.05 m of 0) while the
+    pole is still up; that step ends the episode (``terminated=True``, ``info["is_success"]=True``).
+    Every other step gives 0. The episode also ends when the pole falls (failure) or after 1000
+    steps (20 s, ``truncated``; failure). The cart must average >= 0.5 m/s, which needs a sustained
+    lean-and-push while balancing; random primitive actions drop the pole in ~20-30 steps and never
+    see a reward, so flat PPO gets no signal unless it stumbles on the goal.
+
+``CartPole-mod-speed`` (:class:`TargetSpeedTask`, shaped)
+    Reward ``exp(-0.5 * ((x_dot - 1.0) / 0.25) ** 2)`` per step (1 at exactly +1 m/s, 0.61 at
+    +-0.25 m/s off, 3e-4 standing still), 0 on the step the pole falls. Episode: 1000 steps or
+    until the pole falls. ``info["is_success"]`` becomes True once 500 steps (10 s) of the
+    episode had ``|x_dot - 1.0| <= 0.25`` and stays True. Standing still earns almost nothing, so
+    balancing alone is not a local optimum; the agent must speed up to 1 m/s and hold it.
+
+``info["is_success"]`` is in every step's info (False until success), so SB3's ``Monitor`` /
+``evaluate_policy`` and the success-rate logger read it at the episode's last step whichever wrapper
+ended the episode. Both tasks read ``x`` and ``x_dot`` from the observation, so they also work on
+wrapped envs and on the eval variant; use :meth:`CartPoleModEnv.set_state` on ``env.unwrapped`` to
+place the cart for tests.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
+
+__all__ = [
+    "SPEED_TASK_ID",
+    "TRAVEL_TASK_ID",
+    "TargetSpeedTask",
+    "TravelTask",
+    "make_speed_env",
+    "make_travel_env",
+]
+
+TRAVEL_TASK_ID = "CartPole-mod-travel"
+SPEED_TASK_ID = "CartPole-mod-speed"
+#: both tasks keep CartPole-mod's 1000-step episode
+TASK_EPISODE_STEPS = 1000
+
+
+def _check_positive(name: str, value: float) -> float:
+    if not (isinstance(value, int | float | np.integer | np.floating) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite positive number, got {value!r}")
+    return float(value)
+
+
+def _check_cartpole_obs(env: gym.Env, task: str) -> None:
+    space = env.observation_space
+    if not isinstance(space, gym.spaces.Box) or space.shape != (4,):
+        raise ValueError(f"{task} needs a CartPole-mod observation (x, x_dot, theta, theta_dot), got {space}")
+
+
+class TravelTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Sparse travel: +1 and success on reaching ``x >= target_x`` with the pole up; 0 otherwise.
+
+    Why sparse: it is the case skills are for. A flat agent must discover a sustained ~0.5 m/s
+    balanced run by chance before it sees any reward; a level-3 skill that moves the cart far is one
+    action away from the goal. The success step terminates the episode (a goal, not a race), so the
+    discounted return also rewards getting there sooner.
+
+    :param env: a CartPole-mod env (possibly wrapped).
+    :param target_x: goal position in metres (10).
+    """
+
+    def __init__(self, env: gym.Env, target_x: float = 10.0) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, target_x=target_x)
+        gym.Wrapper.__init__(self, env)
+        _check_cartpole_obs(env, "TravelTask")
+        self.target_x = _check_positive("target_x", target_x)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        return obs, {**info, "is_success": False}
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        # the pole falling on the same step is a failure, even past the line
+        success = bool(obs[0] >= self.target_x) and not terminated
+        return obs, float(success), bool(terminated or success), bool(truncated), {**info, "is_success": success}
+
+
+class TargetSpeedTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Shaped speed tracking: reward ``exp(-0.5 ((x_dot - v*) / tol)^2)`` per balanced step.
+
+    Why this shape: a Gaussian of the speed error is dense near the target (a gradient to follow)
+    but nearly zero at rest, so "balance in place" earns nothing and cannot trap the agent; holding
+    ``v*`` needs the pole leaned just enough to cancel drift, which is exactly the kind of
+    behaviour HLSL's translation-invariant skills (they never see x) can encode.
+
+    :param env: a CartPole-mod env (possibly wrapped).
+    :param target_speed: v*, m/s (+1.0: rightwards).
+    :param tolerance: tol, m/s: the Gaussian's width and the success band (0.25).
+    :param success_steps: in-band steps that make the episode a success (500 = 10 s).
+    """
+
+    def __init__(
+        self, env: gym.Env, target_speed: float = 1.0, tolerance: float = 0.25, success_steps: int = 500
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, target_speed=target_speed, tolerance=tolerance, success_steps=success_steps
+        )
+        gym.Wrapper.__init__(self, env)
+        _check_cartpole_obs(env, "TargetSpeedTask")
+        if not (isinstance(target_speed, int | float | np.integer | np.floating) and math.isfinite(target_speed)):
+            raise ValueError(f"target_speed must be a finite number, got {target_speed!r}")
+        self.target_speed = float(target_speed)
+        self.tolerance = _check_positive("tolerance", tolerance)
+        if not isinstance(success_steps, int | np.integer) or success_steps < 1:
+            raise ValueError(f"success_steps must be a positive integer, got {success_steps!r}")
+        self.success_steps = int(success_steps)
+        self.steps_in_band = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.steps_in_band = 0
+        return obs, {**info, "is_success": False, "steps_in_band": 0}
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        error = (float(obs[1]) - self.target_speed) / self.tolerance
+        if terminated:  # the pole fell: no reward, and the step does not count
+            reward = 0.0
+        else:
+            reward = math.exp(-0.5 * error * error)
+            self.steps_in_band += int(abs(error) <= 1.0)
+        info = {**info, "is_success": self.steps_in_band >= self.success_steps, "steps_in_band": self.steps_in_band}
+        return obs, reward, bool(terminated), bool(truncated), info
+
+
+def make_travel_env(target_x: float = 10.0, **cartpole_kwargs: Any) -> TravelTask:
+    """Entry point of ``CartPole-mod-travel``: :class:`TravelTask` over a fresh :class:`CartPoleModEnv`.
+
+    ``cartpole_kwargs`` (``render_mode``, thresholds, ...) go to the env; ``gym.make`` adds the
+    1000-step ``TimeLimit`` outside.
+    """
+    return TravelTask(CartPoleModEnv(**cartpole_kwargs), target_x=target_x)
+
+
+def make_speed_env(
+    target_speed: float = 1.0, tolerance: float = 0.25, success_steps: int = 500, **cartpole_kwargs: Any
+) -> TargetSpeedTask:
+    """Entry point of ``CartPole-mod-speed``: :class:`TargetSpeedTask` over a fresh :class:`CartPoleModEnv`."""
+    return TargetSpeedTask(
+        CartPoleModEnv(**cartpole_kwargs), target_speed=target_speed, tolerance=tolerance, success_steps=success_steps
+    )
+
+
+# gym.make checks a creator's render modes through its ``metadata``
+make_travel_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]
+make_speed_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]

@@ -1,0 +1,259 @@
+"""The run report: skill metrics per level as ``metrics.json`` and ``report.md``, with the atlas and latent maps.
+
+``sb3-hlsl train`` writes it at the end of a run and ``sb3-hlsl report`` rewrites it for any saved
+model, so both go through :func:`write_report`. Every level is measured the way the trainer's skill
+selection scores it (one argmax rollout per grid skill from reset, the level's full horizon; see
+:mod:`~sb3_hlsl.evaluation.metrics`): the numbers in the report are comparable to the
+``metrics/level_L/*`` curves in TensorBoard. The same rollouts give the level's latent map, so each
+level is rolled out once on the metrics grid and once on the (smaller) atlas grid.
+
+``metrics.json`` is the machine-readable part (for scripts comparing seeds or runs); ``report.md``
+the human-readable one: a table with a row per level, then each level's pictures. If Matplotlib is
+missing the pictures are skipped (and the report says so) rather than losing the numbers.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import pathlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium.error import DependencyNotInstalled
+
+from sb3_hlsl.envs.batch import make_batch_env
+from sb3_hlsl.evaluation.atlas import (
+    DEFAULT_ATLAS_POINTS,
+    atlas_rollouts,
+    level_latent_map,
+    save_png,
+    skill_atlas_image,
+)
+from sb3_hlsl.evaluation.metrics import DEFAULT_GRID_POINTS, SkillMetrics, metrics_from_batch
+from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.sampling.data import TrajectoryBatch
+from sb3_hlsl.sampling.rollout import rollout
+from sb3_hlsl.sampling.selection import latent_grid
+
+__all__ = [
+    "LEVEL_KEYS",
+    "Report",
+    "evaluate_level",
+    "markdown_report",
+    "metrics_table",
+    "position_dim",
+    "write_report",
+]
+
+#: the per-level entries of metrics.json, in table order (travel entries are null without a cart position)
+LEVEL_KEYS = (
+    "success_rate",
+    "median_length",
+    "mean_length",
+    "travel_range",
+    "travel_std",
+    "travel_min",
+    "travel_max",
+    "n_skills",
+    "max_length",
+)
+_HEADERS = {
+    "success_rate": "success",
+    "median_length": "median len",
+    "mean_length": "mean len",
+    "travel_range": "travel range",
+    "travel_std": "travel std",
+    "travel_min": "travel min",
+    "travel_max": "travel max",
+    "n_skills": "skills",
+    "max_length": "horizon",
+}
+
+
+@dataclass
+class Report:
+    """What :func:`write_report` produced.
+
+    :param metrics: the content of ``metrics.json``.
+    :param metrics_path: ``metrics.json``.
+    :param markdown_path: ``report.md``.
+    :param images: level -> {"atlas": path, "latent_map": path} of the pictures written.
+    :param notes: problems that did not stop the report (e.g. Matplotlib missing).
+    """
+
+    metrics: dict[str, Any]
+    metrics_path: pathlib.Path
+    markdown_path: pathlib.Path
+    images: dict[int, dict[str, pathlib.Path]] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def position_dim(env_id: str) -> int | None:
+    """Observation dimension of the cart position (0 for the CartPole family), or None for envs without one.
+
+    The travel metrics only mean something where observation 0 is a position: the CartPole-mod envs
+    (the HLSL networks never see it, so travel differences are behaviour, not input).
+    """
+    probe = gym.make(env_id)
+    try:
+        return 0 if hasattr(probe.unwrapped, "x_threshold") else None
+    finally:
+        probe.close()
+
+
+def evaluate_level(
+    hierarchy: SkillHierarchy,
+    level: int,
+    env_id: str,
+    grid_points: int = DEFAULT_GRID_POINTS,
+    seed: int = 0,
+    x_dim: int | None = 0,
+) -> tuple[SkillMetrics, TrajectoryBatch]:
+    """One argmax rollout per grid skill of ``level`` from reset: the metrics and the rollouts (for the latent map)."""
+    hierarchy.config.check_level(level)
+    skills = latent_grid(grid_points, hierarchy.latent_dim)
+    batch_env = make_batch_env(env_id, skills.shape[0], seed)
+    try:
+        batch, _ = rollout(hierarchy, level, torch.from_numpy(skills), batch_env)
+    finally:
+        close = getattr(batch_env, "close", None)
+        if callable(close):
+            close()
+    return metrics_from_batch(batch, level, hierarchy.horizon(level), x_dim), batch
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool | int | np.integer):
+        return str(int(value))
+    value = float(value)
+    return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
+
+
+def metrics_table(metrics: dict[str, Any]) -> str:
+    """The per-level metrics as an aligned Markdown table (readable as is on a terminal, too)."""
+    n_levels = int(metrics["n_levels"])
+    header = ["level", *(_HEADERS[k] for k in LEVEL_KEYS)]
+    rows = [[str(level), *(_cell(metrics[f"level_{level}"].get(k)) for k in LEVEL_KEYS)]
+            for level in range(1, n_levels + 1)]
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths)) + " |"
+
+    rule = "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|"
+    return "\n".join([line(header), rule, *(line(r) for r in rows)])
+
+
+def markdown_report(
+    metrics: dict[str, Any], images: dict[int, dict[str, pathlib.Path]], out_dir: pathlib.Path, notes: list[str]
+) -> str:
+    """The text of ``report.md``: what was measured, the table, then each level's pictures (relative links)."""
+    lines = [
+        "# HLSL skill report",
+        "",
+        f"- model: `{metrics['model']}`",
+        f"- env: `{metrics['env']}` (every skill run once from reset, argmax actions, the level's full horizon)",
+        f"- levels: {metrics['n_levels']}; metrics grid: {metrics['grid_points']} points per latent dimension "
+        f"({metrics['level_1']['n_skills']} skills); reset seed {metrics['seed']}",
+        f"- written {metrics['created']}",
+        "",
+        "## Skill metrics per level",
+        "",
+        "success = share of skills that kept the pole up for the whole horizon; len = steps before falling; "
+        "travel = cart displacement x_end - x_0 across skills (a wide range means the skills really differ: "
+        "the networks never see x).",
+        "",
+        metrics_table(metrics),
+        "",
+    ]
+    if notes:
+        lines += ["> " + note for note in notes] + [""]
+    for level in sorted(images):
+        lines += [f"## Level {level}", ""]
+        files = images[level]
+        if "atlas" in files:
+            lines += [
+                "Skill atlas: x(t) and theta(t) of each skill on a grid of z (green: survived the horizon; "
+                "red: fell, the stronger the earlier).",
+                "",
+                f"![level {level} skill atlas]({os.path.relpath(files['atlas'], out_dir)})",
+                "",
+            ]
+        if "latent_map" in files:
+            lines += [
+                "Latent map: posterior ellipses of the grid skills' trajectories, coloured by trajectory length "
+                "(small, spread-out ellipses = distinguishable skills).",
+                "",
+                f"![level {level} latent map]({os.path.relpath(files['latent_map'], out_dir)})",
+                "",
+            ]
+    return "\n".join(lines)
+
+
+def write_report(
+    hierarchy: SkillHierarchy,
+    out_dir: str | os.PathLike,
+    env_id: str,
+    model_path: str | os.PathLike | None = None,
+    grid_points: int = DEFAULT_GRID_POINTS,
+    atlas_points: int = DEFAULT_ATLAS_POINTS,
+    seed: int = 0,
+    images: bool = True,
+) -> Report:
+    """Measure every level of ``hierarchy`` on ``env_id`` and write metrics.json, report.md and the pictures.
+
+    Files in ``out_dir``: ``metrics.json``, ``report.md``, ``atlas_level{L}.png``, ``latent_map_level{L}.png``.
+
+    :param model_path: recorded in the report (where the measured model lives).
+    :param grid_points: metrics (and latent map) grid points per latent dimension (20: the training grid).
+    :param atlas_points: atlas grid points per latent dimension (7: 49 readable panels).
+    :param images: False writes only the numbers (no Matplotlib needed).
+    """
+    if grid_points < 1 or atlas_points < 1:
+        raise ValueError(f"grid sizes must be >= 1, got grid_points={grid_points}, atlas_points={atlas_points}")
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    x_dim = position_dim(env_id)
+    metrics: dict[str, Any] = {
+        "model": None if model_path is None else str(model_path),
+        "env": env_id,
+        "n_levels": hierarchy.n_levels,
+        "grid_points": grid_points,
+        "atlas_points": atlas_points,
+        "seed": seed,
+        "created": _dt.datetime.now().isoformat(timespec="seconds"),
+    }
+    pictures: dict[int, dict[str, pathlib.Path]] = {}
+    notes: list[str] = []
+    draw = images
+    for level in range(1, hierarchy.n_levels + 1):
+        result, batch = evaluate_level(hierarchy, level, env_id, grid_points, seed, x_dim)
+        values = result.to_dict()
+        metrics[f"level_{level}"] = {key: values.get(key) for key in LEVEL_KEYS}
+        if not draw:
+            continue
+        try:
+            files: dict[str, pathlib.Path] = {}
+            atlas = atlas_rollouts(hierarchy, level, env_id, atlas_points, seed, position_dim=x_dim or 0)
+            files["atlas"] = save_png(skill_atlas_image(atlas), out / f"atlas_level{level}.png")
+            latent = level_latent_map(
+                hierarchy, level, batch,
+                title=f"level {level}: posteriors of {len(batch)} grid skills (from reset)",
+            )
+            files["latent_map"] = save_png(latent, out / f"latent_map_level{level}.png")
+            pictures[level] = files
+        except DependencyNotInstalled as err:
+            notes.append(f"pictures skipped: {err}")
+            draw = False
+    metrics_path = out / "metrics.json"
+    metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
+    markdown_path = out / "report.md"
+    markdown_path.write_text(markdown_report(metrics, pictures, out, notes))
+    return Report(metrics, metrics_path, markdown_path, pictures, notes)

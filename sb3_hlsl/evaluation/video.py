@@ -1,0 +1,235 @@
+"""Videos of a grid of skills side by side: what the skills of a level actually do.
+
+Each tile runs one skill of a small percentile grid of z (5 x 5 by default, laid out like the latent
+map: z[0] to the right, z[1] upwards) from reset in the evaluation env (``CartPole-mod-eval``: a
+wide track and a 50-degree limit, so skills can show how they drive without being cut short).
+All skills run at once as one batched argmax rollout; the frames are then drawn from the recorded
+states with the env's own ``rgb_array`` renderer (``set_state`` + ``render``), so the video shows
+exactly the trajectories the metrics measure. A tile whose skill falls is frozen on its final state
+and marked red; its label says when it fell.
+
+The renderer keeps the camera on the cart, and the evaluation env draws a small cart on a 200 m
+view, so each tile is the central band of the frame around the cart (track, cart, pole, tick
+labels) at full resolution instead of a shrunken full frame, where the cart would be a few pixels.
+
+Frames are streamed to ffmpeg through moviepy's writer (a 490-step level-3 video of 25 tiles would
+be over a gigabyte held in memory as a clip). moviepy and Pillow are optional extras, imported lazily.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium.error import DependencyNotInstalled
+
+from sb3_hlsl.envs.batch import make_batch_env
+from sb3_hlsl.evaluation.atlas import _panel_position, atlas_grid, save_png
+from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.sampling.rollout import rollout
+
+__all__ = ["DEFAULT_VIDEO_POINTS", "EVAL_ENV_ID", "VideoResult", "default_steps", "skill_video", "tile_crop"]
+
+#: skills per latent dimension in a video (5 x 5 = 25 tiles)
+DEFAULT_VIDEO_POINTS = 5
+#: the env videos are rendered in (spec 1.2)
+EVAL_ENV_ID = "CartPole-mod-eval"
+#: height of the label strip above each tile, and the gap between tiles (pixels)
+LABEL_HEIGHT = 34
+GAP = 4
+#: fraction of the frame kept per tile: (left, top, right, bottom); the cart is always at the centre
+TILE_CROP = (0.3, 0.58, 0.7, 0.86)
+_INSTALL_HINT = 'install it with `pip install "sb3-hlsl[extra]"`'
+
+
+@dataclass(frozen=True)
+class VideoResult:
+    """What :func:`skill_video` wrote.
+
+    :param video: the mp4 file.
+    :param frame: a PNG of the last frame (every tile's final state), for a quick look.
+    :param n_frames: frames in the video (``steps + 1``: the start state and one per step).
+    :param size: (width, height) of the frames in pixels.
+    :param lengths: (N,) steps each tile's skill lasted before it fell (``steps`` = did not fall).
+    """
+
+    video: pathlib.Path
+    frame: pathlib.Path
+    n_frames: int
+    size: tuple[int, int]
+    lengths: np.ndarray
+
+
+def _writer_class() -> Any:
+    """moviepy's streaming ffmpeg writer, or a clear error naming the extra to install."""
+    try:
+        from moviepy.video.io.ffmpeg_writer import FFMPEG_VideoWriter
+    except ImportError as err:
+        raise DependencyNotInstalled(f"writing skill videos needs moviepy; {_INSTALL_HINT}") from err
+    return FFMPEG_VideoWriter
+
+
+def _pil() -> tuple[Any, Any, Any]:
+    try:
+        from PIL import Image, ImageDraw, ImageFont
+    except ImportError as err:
+        raise DependencyNotInstalled(f"labelling video tiles needs Pillow; {_INSTALL_HINT}") from err
+    return Image, ImageDraw, ImageFont
+
+
+def _font(image_font: Any, size: int) -> Any:
+    try:
+        return image_font.load_default(size=size)  # Pillow >= 10.1: a scalable font
+    except TypeError:  # pragma: no cover - older Pillow
+        return image_font.load_default()
+
+
+def default_steps(hierarchy: SkillHierarchy, level: int, fps: int = 50) -> int:
+    """The level's horizon, but at least two seconds of video (a level-1 skill lasts only 7 steps)."""
+    return max(hierarchy.horizon(level), 2 * fps)
+
+
+def tile_crop(frame_shape: tuple[int, ...], crop: tuple[float, float, float, float] = TILE_CROP) -> tuple[slice, slice]:
+    """Row and column slices of a frame kept for a tile (``crop`` in fractions of width and height)."""
+    h, w = frame_shape[:2]
+    left, top, right, bottom = crop
+    rows = slice(round(top * h), round(bottom * h))
+    cols = slice(round(left * w), round(right * w))
+    return rows, cols
+
+
+def _even(n: int) -> int:
+    return n + (n % 2)
+
+
+def skill_video(
+    hierarchy: SkillHierarchy,
+    level: int,
+    path: str | os.PathLike,
+    env_id: str = EVAL_ENV_ID,
+    points_per_dim: int = DEFAULT_VIDEO_POINTS,
+    steps: int | None = None,
+    fps: int = 50,
+    seed: int = 0,
+    frame_path: str | os.PathLike | None = None,
+) -> VideoResult:
+    """Render an mp4 of a grid of ``level`` skills side by side, each from reset, plus a PNG of its last frame.
+
+    :param path: the mp4 to write (folders are created).
+    :param env_id: env the skills run in; it must render ``rgb_array`` frames and restore states with
+        ``set_state`` (the CartPole-mod family does).
+    :param points_per_dim: grid points per latent dimension (tiles: that squared for a 2-d latent).
+    :param steps: steps to run (default :func:`default_steps`); beyond the level's horizon the skill
+        simply continues (it keeps re-selecting sub-skills).
+    :param frame_path: the PNG (default: ``<path stem>_frame.png`` next to the video).
+    """
+    hierarchy.config.check_level(level)
+    if fps < 1:
+        raise ValueError(f"fps must be >= 1, got {fps}")
+    steps = default_steps(hierarchy, level, fps) if steps is None else int(steps)
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    limit = gym.spec(env_id).max_episode_steps
+    if limit is not None and steps > limit:
+        raise ValueError(f"steps must be <= {limit}, the time limit of {env_id}; got {steps}")
+    writer_class = _writer_class()
+    image_mod, draw_mod, font_mod = _pil()
+
+    skills, layout = atlas_grid(points_per_dim, hierarchy.latent_dim)
+    n = skills.shape[0]
+    batch_env = make_batch_env(env_id, n, seed)
+    try:
+        kwargs: dict[str, int] = {}
+        if level == 1:
+            kwargs["n_steps"] = steps
+        else:
+            kwargs["n_top_steps"] = math.ceil(steps / hierarchy.sub_skill_period(level))
+        batch, _ = rollout(hierarchy, level, torch.from_numpy(skills), batch_env, **kwargs)
+    finally:
+        close = getattr(batch_env, "close", None)
+        if callable(close):
+            close()
+    obs = batch.observations.numpy()[:, :steps].astype(np.float64)  # (N, steps, S)
+    lengths = np.minimum(batch.lengths.numpy(), steps)
+    final = np.asarray(batch.final_states, dtype=np.float64)  # (N, S): where each copy stopped
+    # Frame t shows the state before step t; frame `steps` the state after the last one.
+    # A copy that ended at length L shows its final (terminal) state from frame L on.
+    states = np.concatenate([obs, obs[:, -1:]], axis=1)  # (N, steps + 1, S)
+    t_idx = np.arange(steps + 1)[None, :]
+    ended = t_idx >= lengths[:, None]
+    states[ended] = np.broadcast_to(final[:, None, :], states.shape)[ended]
+    # Ended within the video; an end exactly at the time limit is a truncation, not a fall.
+    raw_lengths = batch.lengths.numpy()
+    at_limit = limit is not None and steps >= limit
+    fell = batch.terminated.numpy() & ((raw_lengths < steps) | ((raw_lengths == steps) & (not at_limit)))
+
+    render_env = gym.make(env_id, render_mode="rgb_array")
+    base = render_env.unwrapped
+    if not callable(getattr(base, "set_state", None)):
+        render_env.close()
+        raise ValueError(f"{env_id} cannot be rendered from recorded states (its env has no set_state)")
+    try:
+        render_env.reset(seed=seed)
+        probe = base.render()
+        if probe is None:
+            raise ValueError(f"{env_id} did not return an rgb_array frame")
+        rows_sl, cols_sl = tile_crop(probe.shape)
+        tile_h = rows_sl.stop - rows_sl.start
+        tile_w = cols_sl.stop - cols_sl.start
+        n_rows, n_cols = layout
+        width = _even(n_cols * tile_w + (n_cols + 1) * GAP)
+        height = _even(n_rows * (tile_h + LABEL_HEIGHT) + (n_rows + 1) * GAP)
+        origins = []
+        for i in range(n):
+            r, c = _panel_position(i, layout, hierarchy.latent_dim)
+            origins.append((GAP + c * (tile_w + GAP), GAP + r * (tile_h + LABEL_HEIGHT + GAP)))
+        font = _font(font_mod, 13)
+        small = _font(font_mod, 11)
+        z_labels = ["z=(" + ", ".join(f"{v:+.2f}" for v in z[:2]) + ")" for z in skills]
+
+        video = pathlib.Path(path)
+        video.parent.mkdir(parents=True, exist_ok=True)
+        frame_file = pathlib.Path(frame_path) if frame_path is not None else video.with_name(video.stem + "_frame.png")
+        tiles: list[np.ndarray | None] = [None] * n
+        canvas = np.full((height, width, 3), 255, dtype=np.uint8)
+        writer = writer_class(str(video), (width, height), fps, codec="libx264", preset="fast", logfile=None)
+        try:
+            for t in range(steps + 1):
+                for i in range(n):
+                    frozen = t > lengths[i]
+                    if frozen and tiles[i] is not None:
+                        continue  # fallen: keep the final frame
+                    base.set_state(states[i, t])
+                    frame = base.render()
+                    tile = np.asarray(frame)[rows_sl, cols_sl]
+                    if fell[i] and t >= lengths[i]:
+                        tile = (0.75 * tile + 0.25 * np.array((230, 60, 60))).astype(np.uint8)  # red tint
+                    tiles[i] = tile
+                    x0, y0 = origins[i]
+                    canvas[y0 + LABEL_HEIGHT : y0 + LABEL_HEIGHT + tile_h, x0 : x0 + tile_w] = tile
+                image = image_mod.fromarray(canvas)
+                draw = draw_mod.Draw(image)
+                for i in range(n):
+                    x0, y0 = origins[i]
+                    down = fell[i] and t >= lengths[i]
+                    draw.rectangle((x0, y0, x0 + tile_w - 1, y0 + LABEL_HEIGHT - 1),
+                                   fill=(250, 215, 215) if down else (235, 240, 250))
+                    draw.text((x0 + 4, y0 + 2), z_labels[i], fill=(20, 20, 20), font=font)
+                    status = f"fell at step {int(lengths[i])}" if down else f"step {t}"
+                    x_now = float(states[i, t, 0])
+                    draw.text((x0 + 4, y0 + 18), f"{status}   x = {x_now:+.2f} m",
+                              fill=(170, 20, 20) if down else (60, 60, 60), font=small)
+                frame_rgb = np.asarray(image)
+                writer.write_frame(frame_rgb)
+        finally:
+            writer.close()
+        save_png(frame_rgb, frame_file)
+    finally:
+        render_env.close()
+    return VideoResult(video=video, frame=frame_file, n_frames=steps + 1, size=(width, height), lengths=lengths)

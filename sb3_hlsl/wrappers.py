@@ -1,0 +1,187 @@
+"""SkillWrapper: a learned skill level as a continuous action space for PPO / SAC.
+
+One wrapper step = "run skill z of level L": the frozen level-L policy acts on the inner env for
+the level's natural horizon (level 1: 7 steps, level 2: 49, level 3: 490 with the default
+hierarchy), re-selecting its sub-skills every N_l steps exactly as in HLSL's training rollouts
+(:class:`~sb3_hlsl.sampling.rollout.SkillStack`, the same code as ``rollout`` and ``HLSL.predict``).
+Level 2 is held for 49 steps, not its 70-step training horizon, because 49 is how long a level-3
+skill holds a level-2 skill; the top level runs its full horizon. ``skill_steps`` overrides both.
+
+Action mapping onto the latent prior: HLSL's prior over every level's skills is p(z) = N(0, I) in
+``latent_dim`` dimensions, and its skills were selected and trained on a percentile grid spanning
+the 1st to 99th percentile of each coordinate, i.e. the square [-2.326, 2.326]^d. The action
+``a`` lives in ``Box(-1, 1, (latent_dim,), float32)`` and the skill is ``z = latent_scale * a``
+with ``latent_scale = 2.326`` by default, so the box is exactly that square: a uniform action is
+a skill from the trained region, and SB3's Gaussian/tanh policies, which start near a = 0, start
+near the prior's mode. A linear map (rather than a = Phi(z) through the normal CDF) keeps the
+skill map smooth and well conditioned for the downstream agent's gradients.
+
+Episode semantics: the skill loop stops early on ``terminated`` or ``truncated`` from the inner
+env and returns both flags, the last inner observation and the last inner ``info`` merged with
+``info["skill_steps"]`` (primitive steps actually run, so a TimeLimit that cuts a skill short
+gives a shorter last option with ``truncated=True``) and ``info["skill"]`` (the code z).
+
+Discounting: rewards inside a skill are summed (``gamma=None``); with a fixed horizon N this
+matches using ``gamma_env ** N`` as the downstream agent's discount. Pass ``gamma`` to get
+``sum_i gamma**i r_i`` instead; ``info["option_discount"]`` is ``gamma ** skill_steps``.
+
+Counting env steps: put ``Monitor`` INSIDE the wrapper (``SkillWrapper(Monitor(env), ...)``) so
+episode lengths count primitive steps and ``info["episode"]`` carries the true env return; SB3
+then adds no outer Monitor. The downstream agent's ``num_timesteps`` counts wrapper steps.
+
+The model can be an :class:`~sb3_hlsl.HLSL` instance or the path of its zip; a path is loaded on
+the CPU when the wrapper is built, so it works inside ``SubprocVecEnv`` workers and as an rl-zoo
+``env_wrapper`` (``sb3_hlsl.SkillWrapper: {model: path/to/hlsl.zip, level: 2}``).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from sb3_hlsl.sampling.rollout import SkillStack
+
+__all__ = ["DEFAULT_LATENT_SCALE", "SkillWrapper", "default_skill_steps"]
+
+#: the standard normal's 99th percentile: the skill grid spans [-2.326, 2.326]^d
+DEFAULT_LATENT_SCALE = 2.3263478740408408
+
+
+def default_skill_steps(n_levels: int, chunk_length: int, n_chunks: int, level: int) -> int:
+    """A level's natural horizon: how long the level above holds it (7, 49), or the top level's full length."""
+    if level == n_levels:
+        return n_chunks * chunk_length ** (level - 1) if level > 1 else chunk_length
+    return chunk_length**level
+
+
+class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Expose level ``level`` of a trained HLSL model as a ``Box(-1, 1, (latent_dim,))`` action space.
+
+    :param env: the env the model was trained on (possibly wrapped, e.g. with a task reward).
+    :param model: a trained :class:`~sb3_hlsl.HLSL` or the path of its zip (loaded lazily on the
+        CPU, so the wrapper can be built inside ``SubprocVecEnv`` workers and from rl-zoo yaml).
+    :param level: the skill level to expose (1 .. model's n_levels).
+    :param skill_steps: primitive steps per wrapper step (default: the level's natural horizon).
+    :param latent_scale: z = latent_scale * action (default 2.326, the skill grid's extent).
+    :param deterministic: argmax primitive actions (as in training) or sampled ones.
+    :param gamma: None sums rewards; a float discounts them inside a skill.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        model: Any,
+        level: int,
+        skill_steps: int | None = None,
+        latent_scale: float = DEFAULT_LATENT_SCALE,
+        deterministic: bool = True,
+        gamma: float | None = None,
+    ) -> None:
+        # The live model is recorded as is (no deep copy): ``env.spec.make()`` (Gymnasium's
+        # check_env close check, vector-env re-creation) then rebuilds the wrapper around the same
+        # frozen networks. Pass a path instead for a JSON/yaml-serialisable spec.
+        gym.utils.RecordConstructorArgs.__init__(
+            self, model=str(model) if isinstance(model, os.PathLike) else model, level=level,
+            skill_steps=skill_steps, latent_scale=latent_scale, deterministic=deterministic, gamma=gamma,
+            _disable_deepcopy=True,
+        )
+        gym.Wrapper.__init__(self, env)
+        self.model = _load_model(model)
+        hierarchy = self.model.policy.hierarchy
+        n_levels = hierarchy.n_levels
+        if not isinstance(level, int | np.integer) or isinstance(level, bool) or not 1 <= level <= n_levels:
+            raise ValueError(f"level must be in [1, {n_levels}] for this {n_levels}-level HLSL model, got {level!r}")
+        _check_compatible(env, self.model)
+        cfg = hierarchy.config
+        self.level = int(level)
+        self.skill_steps = (
+            default_skill_steps(n_levels, cfg.chunk_length, cfg.n_chunks, self.level) if skill_steps is None
+            else int(skill_steps)
+        )
+        if self.skill_steps < 1:
+            raise ValueError(f"skill_steps must be >= 1, got {skill_steps!r}")
+        if not latent_scale > 0:
+            raise ValueError(f"latent_scale must be > 0, got {latent_scale!r}")
+        if gamma is not None and not 0.0 < gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1] or None, got {gamma!r}")
+        self.latent_scale = float(latent_scale)
+        self.deterministic = deterministic
+        self.gamma = gamma
+        self.hierarchy = hierarchy
+        self.action_space = spaces.Box(-1.0, 1.0, (hierarchy.latent_dim,), np.float32)
+        self._obs: np.ndarray | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = np.asarray(obs, dtype=np.float32)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float32).reshape(-1)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {np.shape(action)}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action contains NaN or inf: {a}")
+        if np.any(np.abs(a) > 1.0 + 1e-6):
+            raise ValueError(
+                f"action {a} is outside the Box(-1, 1) action space; clip it (SB3's PPO/SAC do) before stepping"
+            )
+        z = torch.from_numpy(self.latent_scale * a).unsqueeze(0)
+        stack = SkillStack(self.hierarchy, self.level, z)
+        total = 0.0
+        discount = 1.0
+        obs: Any = self._obs
+        terminated = truncated = False
+        info: dict[str, Any] = {}
+        k = 0  # primitive steps run
+        with torch.inference_mode():
+            while k < self.skill_steps:
+                o = torch.from_numpy(np.asarray(obs, dtype=np.float32)).unsqueeze(0)
+                # softmax then argmax, as in ``rollout``: identical actions, ties included
+                probs = torch.softmax(self.hierarchy.primitive_logits(o, stack.primitive_code(o)), dim=-1)
+                prim = probs.argmax(-1) if self.deterministic else torch.multinomial(probs, 1).squeeze(1)
+                stack.advance()
+                obs, reward, terminated, truncated, info = self.env.step(int(prim[0]))
+                k += 1
+                total += discount * float(reward)
+                if self.gamma is not None:
+                    discount *= self.gamma
+                if terminated or truncated:
+                    break
+        self._obs = np.asarray(obs, dtype=np.float32)
+        info = {**info, "skill_steps": k, "skill": z[0].numpy().copy()}
+        if self.gamma is not None:
+            info["option_discount"] = self.gamma**k
+        return obs, total, bool(terminated), bool(truncated), info
+
+
+def _load_model(model: Any) -> Any:
+    from sb3_hlsl.hlsl import HLSL
+
+    if isinstance(model, HLSL):
+        return model
+    if isinstance(model, str | os.PathLike):
+        return HLSL.load(pathlib.Path(model), device="cpu")
+    raise TypeError(f"model must be an HLSL instance or the path of a saved HLSL zip, got {type(model).__name__}")
+
+
+def _check_compatible(env: gym.Env, model: Any) -> None:
+    obs_space, act_space = env.observation_space, env.action_space
+    if not isinstance(act_space, spaces.Discrete) or int(act_space.n) != int(model.action_space.n):
+        raise ValueError(
+            f"the wrapped env's action space {act_space} differs from the model's {model.action_space}: "
+            "wrap the env the HLSL model was trained on"
+        )
+    if not isinstance(obs_space, spaces.Box) or obs_space.shape != model.observation_space.shape:
+        raise ValueError(
+            f"the wrapped env's observation space {obs_space} differs from the model's {model.observation_space}: "
+            "wrap the env the HLSL model was trained on"
+        )

@@ -1,0 +1,365 @@
+"""SkillWrapper: env-checker compliance, SMDP step semantics, equality with ``rollout``, SB3 agents, errors."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import tiny_model
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+import sb3_hlsl  # noqa: F401  (registers the envs)
+from sb3_hlsl import CartPoleModEnv, SkillWrapper
+from sb3_hlsl.envs import make_batch_env
+from sb3_hlsl.envs.testing import ToyEnv6x3
+from sb3_hlsl.sampling.rollout import rollout
+from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, default_skill_steps
+
+UPRIGHT = np.zeros(4)
+
+
+class ActionRecorder(gym.Wrapper):
+    """Records every primitive action and reward that passes through (placed under the SkillWrapper)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.actions: list[int] = []
+        self.rewards: list[float] = []
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        self.actions.append(int(action))
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.rewards.append(float(reward))
+        return obs, reward, terminated, truncated, info
+
+
+class StepIndexReward(gym.Wrapper):
+    """Reward = the step's index in the episode (1, 2, 3, ...): sums over an option are known in closed form."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.t = 0
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        self.t = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        return obs, float(self.t), terminated, truncated, info
+
+
+def wide_cartpole(max_episode_steps: int | None = None) -> gym.Env:
+    """CartPole-mod whose pole never "falls": long skills run their full horizon whatever they do."""
+    env: gym.Env = CartPoleModEnv(theta_threshold_radians=1e6, x_threshold=1e9)
+    return env if max_episode_steps is None else gym.wrappers.TimeLimit(env, max_episode_steps)
+
+
+def upright_reset(env: gym.Env, seed: int = 0) -> np.ndarray:
+    env.reset(seed=seed)
+    return env.unwrapped.set_state(UPRIGHT)  # type: ignore[attr-defined]
+
+
+def steer(model: Any) -> Any:
+    """Hand-set every decoder so actions and sub-skills depend strongly on z AND the state.
+
+    The quick-schedule test models collapse (every z gives the same actions), which would let a
+    wrapper that ignores or mis-scales z pass the comparison with ``rollout``. Here each decoder
+    computes a fixed linear form v of (x_dot, theta, theta_dot, z0, z1) through ReLU pairs
+    relu(v), relu(-v): the primitive logits are (0, v) (a balancing controller biased by z), the
+    code decoders output 2.5 * tanh(v). Different z give different 490-step action sequences.
+    """
+    forms = {
+        0: (torch.tensor([[0.3, 10.0, 3.0, 1.0, 0.3]]), torch.tensor([[0.0], [1.0]])),
+        1: (torch.tensor([[0.5, 2.0, 0.5, 1.0, -0.5], [-0.5, 1.0, 0.3, 0.5, 1.0]]), torch.eye(2)),
+        2: (torch.tensor([[-0.3, 1.5, 0.2, -1.0, 0.7], [0.4, -1.0, 0.6, 0.8, 0.6]]), torch.eye(2)),
+    }
+    with torch.no_grad():
+        for i, level in enumerate(model.hierarchy.levels):
+            v, c = forms[i]
+            k = v.shape[0]
+            decoder = level.decoder
+            linears = [m for m in decoder.trunk if isinstance(m, torch.nn.Linear)]
+            for p in decoder.parameters():
+                p.zero_()
+            linears[0].weight[0 : 2 * k : 2] = v
+            linears[0].weight[1 : 2 * k : 2] = -v
+            for lin in linears[1:]:
+                lin.weight[: 2 * k, : 2 * k] = torch.eye(2 * k)
+            decoder.head.weight[:, 0 : 2 * k : 2] = c
+            decoder.head.weight[:, 1 : 2 * k : 2] = -c
+    return model
+
+
+@pytest.fixture(scope="module")
+def steered_model() -> Any:
+    return steer(tiny_model())
+
+
+@pytest.fixture(scope="module")
+def model_path(trained_model, tmp_path_factory) -> str:
+    path = tmp_path_factory.mktemp("skill_wrapper") / "hlsl.zip"
+    trained_model.save(path)
+    return str(path)
+
+
+# ---------------------------------------------------------------------------------------------- spaces, checkers
+def test_spaces_and_horizons(trained_model) -> None:
+    env = SkillWrapper(gym.make("CartPole-mod"), trained_model, level=2)
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    assert env.observation_space == gym.make("CartPole-mod").observation_space
+    assert [default_skill_steps(3, 7, 10, lv) for lv in (1, 2, 3)] == [7, 49, 490]
+    assert default_skill_steps(2, 7, 10, 2) == 70  # a 2-level model's top level runs its full horizon
+    assert [SkillWrapper(gym.make("CartPole-mod"), trained_model, lv).skill_steps for lv in (1, 2, 3)] == [7, 49, 490]
+    assert SkillWrapper(gym.make("CartPole-mod"), trained_model, 3, skill_steps=5).skill_steps == 5
+
+
+@pytest.mark.parametrize("level", [1, 3])
+def test_gymnasium_check_env(trained_model, level: int) -> None:
+    env = SkillWrapper(gym.make("CartPole-mod"), trained_model, level=level, skill_steps=None if level == 1 else 20)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*is different from the unwrapped version.*")
+        gym_check_env(env, skip_render_check=True)  # incl. the close check, which rebuilds it from env.spec
+
+
+def test_sb3_check_env_no_warnings(trained_model) -> None:
+    env = SkillWrapper(Monitor(gym.make("CartPole-mod")), trained_model, level=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_check_env(env, warn=True)
+
+
+def test_spec_is_rebuildable_from_a_path(model_path: str) -> None:
+    env = SkillWrapper(gym.make("CartPole-mod"), model_path, level=2)
+    again = env.spec.make()  # type: ignore[union-attr]
+    assert isinstance(again, SkillWrapper) and again.level == 2 and again.spec.to_json()  # type: ignore[union-attr]
+
+
+# ---------------------------------------------------------------------------------------------- SMDP semantics
+def test_truncation_mid_skill_shortens_the_last_option(trained_model) -> None:
+    env = SkillWrapper(wide_cartpole(max_episode_steps=17), trained_model, level=1)
+    upright_reset(env)
+    results = [env.step(np.zeros(2, np.float32)) for _ in range(3)]
+    assert [r[4]["skill_steps"] for r in results] == [7, 7, 3]
+    assert [r[3] for r in results] == [False, False, True]  # truncated only on the last one
+    assert not any(r[2] for r in results)
+    # a level-3 skill (490 steps) cut by a 100-step limit: one option of 100 steps
+    env3 = SkillWrapper(wide_cartpole(max_episode_steps=100), trained_model, level=3)
+    upright_reset(env3)
+    _, _, terminated, truncated, info = env3.step(np.full(2, 0.5, np.float32))
+    assert (info["skill_steps"], terminated, truncated) == (100, False, True)
+
+
+def test_early_termination_propagates(trained_model) -> None:
+    inner = ActionRecorder(gym.make("CartPole-mod"))
+    env = SkillWrapper(inner, trained_model, level=2)
+    env.reset(seed=0)
+    env.unwrapped.set_state(np.array([0.0, 0.0, 0.78, 3.0]))  # 44.7 degrees and falling: ends within 2 steps
+    _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+    assert terminated and not truncated
+    assert 1 <= info["skill_steps"] <= 2 < env.skill_steps
+    assert info["skill_steps"] == len(inner.actions)
+    assert reward == pytest.approx(sum(inner.rewards))
+
+
+def test_reward_is_the_sum_of_inner_rewards(trained_model) -> None:
+    env = SkillWrapper(StepIndexReward(wide_cartpole()), trained_model, level=1)
+    upright_reset(env)
+    rewards = [float(env.step(np.array([0.3, -0.7], np.float32))[1]) for _ in range(3)]
+    assert rewards == [sum(range(1, 8)), sum(range(8, 15)), sum(range(15, 22))]  # 28, 77, 126
+
+
+def test_discounted_rewards_and_option_discount(trained_model) -> None:
+    gamma = 0.9
+    env = SkillWrapper(StepIndexReward(wide_cartpole()), trained_model, level=1, gamma=gamma)
+    upright_reset(env)
+    _, reward, _, _, info = env.step(np.zeros(2, np.float32))
+    assert float(reward) == pytest.approx(sum(gamma**i * (i + 1) for i in range(7)))
+    assert info["option_discount"] == pytest.approx(gamma**7)
+
+
+def test_task_reward_on_top_of_cartpole_mod(trained_model) -> None:
+    """A wrapped env (the speed task's reward over CartPole-mod): rewards are the task's, summed."""
+    recorder = ActionRecorder(gym.make("CartPole-mod-speed"))
+    env = SkillWrapper(Monitor(recorder), trained_model, level=2)
+    env.reset(seed=1)
+    total, steps = 0.0, 0
+    for _ in range(50):
+        _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        total += float(reward)
+        steps += info["skill_steps"]
+        assert "is_success" in info  # the task's info is forwarded
+        if terminated or truncated:
+            assert info["episode"]["l"] == steps  # Monitor inside counts primitive steps
+            assert info["episode"]["r"] == pytest.approx(total, abs=1e-5)
+            break
+    assert total == pytest.approx(sum(recorder.rewards))
+    assert steps == len(recorder.actions)
+
+
+@pytest.mark.parametrize("level", [1, 2, 3])
+def test_primitive_actions_equal_rollout(steered_model, level: int) -> None:
+    """The wrapper and ``rollout`` run the same skill from the same state: identical primitive actions."""
+    hierarchy = steered_model.hierarchy
+    recorder = ActionRecorder(gym.make("CartPole-mod"))
+    env = SkillWrapper(recorder, steered_model, level=level)
+    rng = np.random.default_rng(level)
+    sequences = set()
+    for trial in range(4):
+        env.reset(seed=trial)
+        start = rng.uniform(-0.05, 0.05, 4)
+        start[1] = rng.uniform(-1.0, 1.0)  # a moving cart, so the start differs from reset's
+        env.unwrapped.set_state(start)
+        action = rng.uniform(-1, 1, 2).astype(np.float32)
+        recorder.actions.clear()
+        _, _, terminated, _, info = env.step(action)
+        z = torch.from_numpy(DEFAULT_LATENT_SCALE * action).unsqueeze(0)
+        batch, _ = rollout(
+            hierarchy, level, z, make_batch_env("CartPole-mod", 1, time_limit=False), start_states=start[None]
+        )
+        n = info["skill_steps"]
+        assert n == min(env.skill_steps, int(batch.lengths[0]))
+        assert recorder.actions == batch.actions[0, :n].tolist()
+        assert terminated == (n < env.skill_steps)
+        sequences.add(tuple(recorder.actions))
+    assert len(sequences) == 4  # the comparison is not vacuous: every skill acted differently
+
+
+def test_skills_differ_and_balance(steered_model) -> None:
+    """With the steered model, different actions are different behaviours (not one collapsed skill)."""
+    finals = []
+    for a in ([-1.0, -1.0], [1.0, 1.0], [1.0, -1.0]):
+        env = SkillWrapper(gym.make("CartPole-mod"), steered_model, level=3)
+        env.reset(seed=0)
+        obs, reward, terminated, _, info = env.step(np.array(a, np.float32))
+        assert (info["skill_steps"], float(reward), terminated) == (490, 490.0, False)
+        finals.append(obs)
+    assert len({tuple(np.round(f, 4)) for f in finals}) == 3
+
+
+def test_stochastic_primitives_are_sampled(trained_model) -> None:
+    env = SkillWrapper(wide_cartpole(), trained_model, level=1, deterministic=False)
+    upright_reset(env)
+    env.step(np.zeros(2, np.float32))  # runs; sampled actions stay valid for the inner env
+
+
+def test_untrained_model_works() -> None:
+    """The benchmark's control: a constructed, never trained model drives the env like any other."""
+    env = SkillWrapper(Monitor(gym.make("CartPole-mod")), tiny_model(), level=2)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(2, np.float32))
+    assert 1 <= info["skill_steps"] <= 49
+
+
+# ---------------------------------------------------------------------------------------------- SB3 agents
+def _actor_weights(model: Any) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in model.policy.parameters()]
+
+
+def test_ppo_and_sac_learn_on_the_wrapper(trained_model) -> None:
+    for algo, kwargs, steps in (
+        (PPO, {"n_steps": 16, "batch_size": 8, "n_epochs": 2}, 32),
+        (SAC, {"learning_starts": 8, "batch_size": 8, "buffer_size": 200, "train_freq": 1}, 24),
+    ):
+        env = SkillWrapper(Monitor(gym.make("CartPole-mod")), trained_model, level=1)
+        agent = algo("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": [16]}, **kwargs)
+        before = _actor_weights(agent)
+        agent.learn(steps)
+        after = _actor_weights(agent)
+        assert agent.num_timesteps >= steps
+        assert any(not torch.equal(a, b) for a, b in zip(before, after)), f"{algo.__name__} did not update"
+        action, _ = agent.predict(env.reset(seed=0)[0], deterministic=True)
+        assert env.action_space.contains(action)
+
+
+# ---------------------------------------------------------------------------------------------- model as a path
+def test_model_given_as_a_path(model_path: str, trained_model) -> None:
+    env = SkillWrapper(gym.make("CartPole-mod"), model_path, level=1)
+    ref = SkillWrapper(gym.make("CartPole-mod"), trained_model, level=1)
+    a = np.array([0.2, -0.4], np.float32)
+    env.reset(seed=3)
+    ref.reset(seed=3)
+    assert np.array_equal(env.step(a)[0], ref.step(a)[0])
+
+
+def _make_worker_env(path: str) -> gym.Env:
+    return SkillWrapper(Monitor(gym.make("CartPole-mod")), path, level=2)
+
+
+def test_model_path_in_subproc_vec_env(model_path: str) -> None:
+    vec = SubprocVecEnv([lambda: _make_worker_env(model_path) for _ in range(2)], start_method="fork")
+    try:
+        vec.seed(0)
+        obs = vec.reset()
+        assert obs.shape == (2, 4)
+        for _ in range(3):
+            obs, rewards, _, infos = vec.step(np.zeros((2, 2), np.float32))
+            assert all(1 <= info["skill_steps"] <= 49 for info in infos)
+            assert np.all(rewards == [info["skill_steps"] for info in infos])  # CartPole-mod: 1 per step
+    finally:
+        vec.close()
+
+
+# ---------------------------------------------------------------------------------------------- errors
+@pytest.mark.parametrize("level", [0, 4, True, 2.0])
+def test_level_the_model_does_not_have(trained_model, level: Any) -> None:
+    with pytest.raises(ValueError, match=r"level must be in \[1, 3\] for this 3-level HLSL model"):
+        SkillWrapper(gym.make("CartPole-mod"), trained_model, level=level)
+
+
+@pytest.mark.parametrize(
+    ("action", "match"),
+    [
+        (np.array([1.5, 0.0], np.float32), "outside the Box"),
+        (np.array([0.0, -1.01], np.float32), "outside the Box"),
+        (np.array([np.nan, 0.0], np.float32), "NaN or inf"),
+        (np.array([0.0, np.inf], np.float32), "NaN or inf"),
+        (np.zeros(3, np.float32), r"action must have shape \(2,\)"),
+    ],
+)
+def test_bad_actions(trained_model, action: np.ndarray, match: str) -> None:
+    env = SkillWrapper(gym.make("CartPole-mod"), trained_model, level=1)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+
+
+def test_model_trained_on_other_spaces() -> None:
+    toy_model = tiny_model(ToyEnv6x3())  # 6 observations, 3 actions
+    with pytest.raises(ValueError, match=r"action space .* differs from the model's"):
+        SkillWrapper(gym.make("CartPole-mod"), toy_model, level=1)
+    with pytest.raises(ValueError, match=r"observation space .* differs from the model's"):
+        SkillWrapper(_SixObsTwoActions(), tiny_model(), level=1)
+
+
+class _SixObsTwoActions(gym.Env):
+    """Right action space (Discrete(2)), wrong observation size: the observation check must fire."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+
+def test_other_bad_arguments(trained_model, tmp_path) -> None:
+    with pytest.raises(TypeError, match="model must be an HLSL instance or the path"):
+        SkillWrapper(gym.make("CartPole-mod"), 123, level=1)
+    with pytest.raises(FileNotFoundError, match="no HLSL model at"):
+        SkillWrapper(gym.make("CartPole-mod"), str(tmp_path / "missing.zip"), level=1)
+    with pytest.raises(ValueError, match="skill_steps must be >= 1"):
+        SkillWrapper(gym.make("CartPole-mod"), trained_model, level=1, skill_steps=0)
+    with pytest.raises(ValueError, match="latent_scale must be > 0"):
+        SkillWrapper(gym.make("CartPole-mod"), trained_model, level=1, latent_scale=-1.0)
+    with pytest.raises(ValueError, match=r"gamma must be in \(0, 1\]"):
+        SkillWrapper(gym.make("CartPole-mod"), trained_model, level=1, gamma=1.5)
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        SkillWrapper(gym.make("CartPole-mod"), trained_model, level=1).step(np.zeros(2, np.float32))
+    assert math.isclose(DEFAULT_LATENT_SCALE, 2.3263478740408408)
