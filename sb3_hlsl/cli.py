@@ -274,6 +274,18 @@ def _iteration_printer() -> Any:
     return IterationPrinter()
 
 
+def _train_env(env_id: str) -> Any:
+    """The env HLSL trains on, as a one-env DummyVecEnv.
+
+    Passed as a VecEnv so SB3 does not wrap it in a ``Monitor`` (episode rewards mean nothing to
+    HLSL), which would also keep HLSL's batched samplers from re-making non-CartPole envs from its spec.
+    """
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    return DummyVecEnv([lambda: gym.make(env_id)])
+
+
 def _progress_available() -> bool:
     import importlib.util
 
@@ -286,7 +298,6 @@ def _newest_checkpoint(checkpoints: pathlib.Path) -> pathlib.Path | None:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    import gymnasium as gym
 
     from sb3_hlsl.hlsl.hlsl import HLSL, TrainingDivergedError
 
@@ -318,10 +329,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
             check_hlsl_zip(start)
         except (FileNotFoundError, ValueError) as err:
             raise CLIError(str(err)) from None
-        model = _load_model(start, env=gym.make(env_id), checkpoint_dir=str(checkpoints), tensorboard_log=str(tb))
+        model = _load_model(start, env=_train_env(env_id), checkpoint_dir=str(checkpoints), tensorboard_log=str(tb))
+        # The zip's JSON turns tuple settings into lists, which TensorBoard's hparams logging rejects on resume.
+        model.settings_kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in model.settings_kwargs.items()}
         t = model.trainer
-        print(f"resuming {out} from {start.relative_to(out)}: phase {t.phase_index + 1}/{len(t.schedule)}, "
-              f"{model.num_timesteps} env steps so far", flush=True)
+        if t.done:
+            print(f"the run in {out} has already finished its schedule ({start.relative_to(out)}); "
+                  "writing model.zip and the report", flush=True)
+        else:
+            print(f"resuming {out} from {start.relative_to(out)}: phase {t.phase_index + 1}/{len(t.schedule)}, "
+                  f"{model.num_timesteps} env steps so far", flush=True)
     else:
         if holds_run and not args.force:
             raise CLIError(
@@ -330,7 +347,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             )
         try:
             model = HLSL(
-                env_id, n_levels=args.levels, schedule=args.schedule, seed=seed, verbose=0,
+                _train_env(env_id), n_levels=args.levels, schedule=args.schedule, seed=seed, verbose=0,
                 grid_points_per_dim=args.grid_points, checkpoint_dir=str(checkpoints), tensorboard_log=str(tb),
             )
         except (ValueError, TypeError) as err:
@@ -351,11 +368,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if not args.no_progress and not progress:
         print("note: no progress bar (needs tqdm and rich: pip install \"sb3-hlsl[extra]\")", file=sys.stderr)
     try:
-        model.learn(
-            callback=None if progress else _iteration_printer(),
-            progress_bar=progress,
-            reset_num_timesteps=not args.resume,
-        )
+        if not model.trainer.done:
+            model.learn(
+                callback=None if progress else _iteration_printer(),
+                progress_bar=progress,
+                reset_num_timesteps=not args.resume,
+            )
     except KeyboardInterrupt:
         again = f"{PROG} train --out {_shell_quote(str(out))} --resume"
         print(f"{PROG}: interrupted; {checkpoints / 'interrupted.zip'} holds the last completed iteration. "

@@ -27,7 +27,8 @@ matches using ``gamma_env ** N`` as the downstream agent's discount. Pass ``gamm
 
 Counting env steps: put ``Monitor`` INSIDE the wrapper (``SkillWrapper(Monitor(env), ...)``) so
 episode lengths count primitive steps and ``info["episode"]`` carries the true env return; SB3
-then adds no outer Monitor. The downstream agent's ``num_timesteps`` counts wrapper steps.
+then adds no outer Monitor. The downstream agent's ``num_timesteps`` counts wrapper steps; to give
+it a budget in primitive steps use the :class:`PrimitiveStepBudget` callback.
 
 The model can be an :class:`~sb3_hlsl.HLSL` instance or the path of its zip; a path is loaded on
 the CPU when the wrapper is built, so it works inside ``SubprocVecEnv`` workers and as an rl-zoo
@@ -44,10 +45,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_hlsl.sampling.rollout import SkillStack
 
-__all__ = ["DEFAULT_LATENT_SCALE", "SkillWrapper", "default_skill_steps"]
+__all__ = ["DEFAULT_LATENT_SCALE", "PrimitiveStepBudget", "SkillWrapper", "default_skill_steps"]
 
 #: the standard normal's 99th percentile: the skill grid spans [-2.326, 2.326]^d
 DEFAULT_LATENT_SCALE = 2.3263478740408408
@@ -116,15 +118,42 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.hierarchy = hierarchy
         self.action_space = spaces.Box(-1.0, 1.0, (hierarchy.latent_dim,), np.float32)
         self._obs: np.ndarray | None = None
+        self._state: np.ndarray | None = None  # the inner env's state when _obs was seen (if it has get_state)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        self._obs = np.asarray(obs, dtype=np.float32)
+        self._remember(obs)
         return obs, info
+
+    def set_state(self, state: np.ndarray) -> np.ndarray:
+        """Put the inner env in ``state`` (its ``unwrapped.set_state``) and return the new observation.
+
+        Use this rather than ``env.unwrapped.set_state``: the wrapper keeps the last observation (the
+        first primitive action of the next skill is chosen from it), and a state changed behind its
+        back would make that action stale. :meth:`step` detects that case and raises.
+        Only for envs whose observation is what ``set_state`` returns (CartPole-mod and reward
+        wrappers on it), since the wrappers in between are not re-run.
+        """
+        setter = getattr(self.env.unwrapped, "set_state", None)
+        if setter is None:
+            raise AttributeError(f"{type(self.env.unwrapped).__name__} has no set_state method")
+        obs = setter(state)
+        self._remember(obs)
+        return obs
+
+    def _remember(self, obs: Any) -> None:
+        self._obs = np.asarray(obs, dtype=np.float32)
+        getter = getattr(self.env.unwrapped, "get_state", None)
+        self._state = None if getter is None else np.array(getter(), copy=True)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
+        if self._state is not None and not np.array_equal(self.env.unwrapped.get_state(), self._state):
+            raise RuntimeError(
+                "the inner env's state changed since the wrapper's last step or reset (env.unwrapped.set_state?): "
+                "the first action would be chosen from a stale observation; use SkillWrapper.set_state(state)"
+            )
         a = np.asarray(action, dtype=np.float32).reshape(-1)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {np.shape(action)}")
@@ -156,11 +185,49 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     discount *= self.gamma
                 if terminated or truncated:
                     break
-        self._obs = np.asarray(obs, dtype=np.float32)
+        self._remember(obs)
         info = {**info, "skill_steps": k, "skill": z[0].numpy().copy()}
         if self.gamma is not None:
             info["option_discount"] = self.gamma**k
         return obs, total, bool(terminated), bool(truncated), info
+
+
+class PrimitiveStepBudget(BaseCallback):
+    """Stop an SB3 agent after ``budget`` PRIMITIVE env steps, and record its training episodes.
+
+    A downstream agent's ``num_timesteps`` counts wrapper steps (one per skill), so comparing a
+    skill agent with flat RL at "equal timesteps" would give the skill agent up to 490x more env
+    interaction. This callback sums ``info["skill_steps"]`` (1 for envs that do not report it, i.e.
+    flat agents) over every env of the VecEnv and returns False, which ends ``learn`` at once,
+    when the total reaches ``budget``: pass ``total_timesteps >= budget`` to ``learn`` and let the
+    callback stop it. The total can pass ``budget`` by at most one wrapper step per env.
+
+    With ``Monitor`` inside the wrapper, every finished episode is recorded in :attr:`episodes` as
+    ``(primitive_steps_so_far, return, is_success)`` (``is_success`` None where the env has none):
+    the learning curve on the primitive-step axis.
+
+    :param budget: primitive env steps (all envs together); None only records.
+    """
+
+    def __init__(self, budget: int | None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if budget is not None and budget < 1:
+            raise ValueError(f"budget must be >= 1 primitive steps or None, got {budget!r}")
+        self.budget = budget
+        self.primitive_steps = 0
+        self.episodes: list[tuple[int, float, bool | None]] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals.get("infos", ()):
+            self.primitive_steps += int(info.get("skill_steps", 1))
+            episode = info.get("episode")
+            if episode is not None:
+                success = info.get("is_success")
+                self.episodes.append(
+                    (self.primitive_steps, float(episode["r"]), None if success is None else bool(success))
+                )
+        self.logger.record("time/primitive_steps", self.primitive_steps)
+        return self.budget is None or self.primitive_steps < self.budget
 
 
 def _load_model(model: Any) -> Any:

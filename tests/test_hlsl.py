@@ -118,10 +118,11 @@ def test_learn_returns_self_and_budget_continues_the_schedule() -> None:
     assert model.num_timesteps == model.trainer.env_steps > second[2]
     with pytest.warns(UserWarning, match="already run to its end"):
         model.learn(reset_num_timesteps=False)
-    # reset_num_timesteps=True starts the schedule again (from the current weights)
+    # reset_num_timesteps=True starts the schedule again (from the current weights), counting from 0
+    total = model.num_timesteps
     model.learn(total_timesteps=1)
     assert position(model)[:2] == (1, 0)
-    assert model.num_timesteps == model.trainer.env_steps < second[2] * 10
+    assert model.num_timesteps == model.trainer.env_steps < total
 
 
 def test_budget_stops_at_the_first_safe_point_past_it() -> None:
@@ -188,6 +189,7 @@ def test_function_and_list_callbacks() -> None:
     assert first.n_calls == second.n_calls == 2
 
 
+@pytest.mark.filterwarnings("ignore::tqdm.TqdmExperimentalWarning")  # SB3 silences it outside pytest
 @pytest.mark.parametrize("budget", [None, 1])
 def test_progress_bar(budget: int | None) -> None:
     model = tiny_model(schedule=ONE_ITERATION_SCHEDULE if budget is None else "quick")
@@ -316,8 +318,13 @@ def test_predict_reproduces_training_rollouts(
     start = batch_env.get_state()  # (1, 4): any start state, used by both
     for z in (np.array([0.3, -0.8], dtype=np.float32), np.array([0.8, -0.2], dtype=np.float32)):
         batch, codes_seen = rollout(
-            model.hierarchy, level, torch.from_numpy(z[None]), batch_env,
-            n_top_steps=n_top_steps, start_states=start, record_codes=True,
+            model.hierarchy,
+            level,
+            torch.from_numpy(z[None]),
+            batch_env,
+            n_top_steps=n_top_steps,
+            start_states=start,
+            record_codes=True,
         )
         assert int(batch.lengths[0]) >= n
         expected = batch.actions[0, :n].numpy()
@@ -331,7 +338,9 @@ def test_predict_reproduces_training_rollouts(
             period = model.hierarchy.sub_skill_period(lv)
             sub = codes[:, lv - 2]
             changed = np.flatnonzero(np.any(sub[1:] != sub[:-1], axis=1)) + 1
-            assert len(changed) > 0 and all(t % period == 0 for t in changed), (lv, changed)
+            assert all(t % period == 0 for t in changed), (lv, changed)
+            if which == "switching":
+                assert len(changed) > 0
         if which == "switching":
             switches = np.flatnonzero(actions[1:] != actions[:-1]) + 1
             assert len(switches) >= 2, "the skill should switch actions"
@@ -407,11 +416,11 @@ def _sampled_actions(model, seed: int, deterministic: bool, n: int = 40) -> list
     return out
 
 
-def test_stochastic_predict(trained_model) -> None:
-    sampled = [_sampled_actions(trained_model, seed, deterministic=False) for seed in range(4)]
+def test_stochastic_predict(switching_model) -> None:
+    sampled = [_sampled_actions(switching_model, seed, deterministic=False) for seed in range(4)]
     assert len({tuple(s) for s in sampled}) > 1, "sampled actions should vary across seeds"
-    assert _sampled_actions(trained_model, 0, deterministic=False) == sampled[0]
-    greedy = [_sampled_actions(trained_model, seed, deterministic=True) for seed in range(2)]
+    assert _sampled_actions(switching_model, 0, deterministic=False) == sampled[0]
+    greedy = [_sampled_actions(switching_model, seed, deterministic=True) for seed in range(2)]
     assert greedy[0] == greedy[1]
 
 

@@ -84,8 +84,17 @@ def test_load_restores_hyperparameters(tmp_path) -> None:
         {"level": 2, "iterations": 1, "annealed_iterations": 0, "const_epochs": 2},
     ]
     model = tiny_model(
-        n_levels=2, latent_dim=3, encoder_hidden=6, decoder_hidden=16, decoder_layers=2, chunk_length=5,
-        n_chunks=4, schedule=schedule, learning_rate=1e-3, batch_size=4, seed=9,
+        n_levels=2,
+        latent_dim=3,
+        encoder_hidden=6,
+        decoder_hidden=16,
+        decoder_layers=2,
+        chunk_length=5,
+        n_chunks=4,
+        schedule=schedule,
+        learning_rate=1e-3,
+        batch_size=4,
+        seed=9,
     )
     model.save(tmp_path / "model")  # ".zip" is appended
     assert (tmp_path / "model.zip").exists()
@@ -101,12 +110,6 @@ def test_load_restores_hyperparameters(tmp_path) -> None:
     assert codes.shape == (1, 2, 3) and steps.shape == (1,)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sb3_hlsl/hlsl/hlsl.py:261 rebuilds TrainSettings from settings_kwargs as restored from SB3's JSON "
-    "'data', where warmup_top_steps=(4, 7) came back as the list [4, 7]: the loaded settings differ from the "
-    "saved ones and the frozen dataclass is unhashable",
-)
 def test_loaded_settings_equal_saved(tmp_path) -> None:
     model = tiny_model()
     model.save(tmp_path / "model.zip")
@@ -127,7 +130,7 @@ def test_save_load_bytesio(trained_model) -> None:
 def test_learn_without_env_is_a_clear_error(trained_model, tmp_path) -> None:
     trained_model.save(tmp_path / "model.zip")
     loaded = HLSL.load(tmp_path / "model.zip")
-    with pytest.raises(ValueError, match="has no env: pass one to HLSL.load"):
+    with pytest.raises(ValueError, match=r"has no env: pass one to HLSL\.load"):
         loaded.learn()
 
 
@@ -328,9 +331,7 @@ def test_keyboard_interrupt_from_callback(trained_weights, tmp_path, capsys: pyt
     assert_same_weights(policy_weights(resumed), trained_weights)
 
 
-def test_keyboard_interrupt_in_an_iteration(
-    trained_weights, tmp_path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_keyboard_interrupt_in_an_iteration(trained_weights, tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)  # without checkpoint_dir the run is saved to the cwd
     recorder = RecorderCallback()
     model = tiny_model()

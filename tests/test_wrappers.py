@@ -22,7 +22,7 @@ from sb3_hlsl import CartPoleModEnv, SkillWrapper
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.envs.testing import ToyEnv6x3
 from sb3_hlsl.sampling.rollout import rollout
-from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, default_skill_steps
+from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, PrimitiveStepBudget, default_skill_steps
 
 UPRIGHT = np.zeros(4)
 
@@ -65,9 +65,9 @@ def wide_cartpole(max_episode_steps: int | None = None) -> gym.Env:
     return env if max_episode_steps is None else gym.wrappers.TimeLimit(env, max_episode_steps)
 
 
-def upright_reset(env: gym.Env, seed: int = 0) -> np.ndarray:
+def upright_reset(env: SkillWrapper, seed: int = 0) -> np.ndarray:
     env.reset(seed=seed)
-    return env.unwrapped.set_state(UPRIGHT)  # type: ignore[attr-defined]
+    return env.set_state(UPRIGHT)
 
 
 def steer(model: Any) -> Any:
@@ -164,7 +164,7 @@ def test_early_termination_propagates(trained_model) -> None:
     inner = ActionRecorder(gym.make("CartPole-mod"))
     env = SkillWrapper(inner, trained_model, level=2)
     env.reset(seed=0)
-    env.unwrapped.set_state(np.array([0.0, 0.0, 0.78, 3.0]))  # 44.7 degrees and falling: ends within 2 steps
+    env.set_state(np.array([0.0, 0.0, 0.78, 3.0]))  # 44.7 degrees and falling: ends within 2 steps
     _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
     assert terminated and not truncated
     assert 1 <= info["skill_steps"] <= 2 < env.skill_steps
@@ -219,7 +219,7 @@ def test_primitive_actions_equal_rollout(steered_model, level: int) -> None:
         env.reset(seed=trial)
         start = rng.uniform(-0.05, 0.05, 4)
         start[1] = rng.uniform(-1.0, 1.0)  # a moving cart, so the start differs from reset's
-        env.unwrapped.set_state(start)
+        env.set_state(start)
         action = rng.uniform(-1, 1, 2).astype(np.float32)
         recorder.actions.clear()
         _, _, terminated, _, info = env.step(action)
@@ -245,6 +245,19 @@ def test_skills_differ_and_balance(steered_model) -> None:
         assert (info["skill_steps"], float(reward), terminated) == (490, 490.0, False)
         finals.append(obs)
     assert len({tuple(np.round(f, 4)) for f in finals}) == 3
+
+
+def test_state_changed_behind_the_wrappers_back(steered_model) -> None:
+    env = SkillWrapper(gym.make("CartPole-mod"), steered_model, level=1)
+    env.reset(seed=0)
+    env.unwrapped.set_state(np.array([0.0, 0.5, 0.1, 0.0]))  # the wrapper still holds reset's observation
+    with pytest.raises(RuntimeError, match=r"stale observation; use SkillWrapper\.set_state"):
+        env.step(np.zeros(2, np.float32))
+    obs = env.set_state(np.array([0.0, 0.5, 0.1, 0.0]))
+    assert np.array_equal(obs, np.array([0.0, 0.5, 0.1, 0.0], np.float32))
+    env.step(np.zeros(2, np.float32))
+    with pytest.raises(AttributeError, match="has no set_state method"):
+        SkillWrapper(_SixObsTwoActions(), tiny_model(_SixObsTwoActions()), level=1).set_state(np.zeros(6))
 
 
 def test_stochastic_primitives_are_sampled(trained_model) -> None:
@@ -280,6 +293,23 @@ def test_ppo_and_sac_learn_on_the_wrapper(trained_model) -> None:
         assert any(not torch.equal(a, b) for a, b in zip(before, after)), f"{algo.__name__} did not update"
         action, _ = agent.predict(env.reset(seed=0)[0], deterministic=True)
         assert env.action_space.contains(action)
+
+
+def test_primitive_step_budget_stops_ppo(steered_model) -> None:
+    env = SkillWrapper(Monitor(gym.make("CartPole-mod-speed")), steered_model, level=2)
+    budget = PrimitiveStepBudget(1200)
+    agent = PPO("MlpPolicy", env, n_steps=8, batch_size=8, n_epochs=1, seed=0, device="cpu")
+    agent.learn(10_000, callback=budget)  # the callback, not total_timesteps, ends training
+    assert 1200 <= budget.primitive_steps < 1200 + 49
+    assert agent.num_timesteps < 1200 // 10  # wrapper steps
+    # Monitor inside: the recorded episodes are full primitive-step episodes of the task
+    assert budget.episodes and all(0 <= r <= 1000 and s in (True, False) for _, r, s in budget.episodes)
+    assert [e[0] for e in budget.episodes] == sorted(e[0] for e in budget.episodes)
+    flat = PrimitiveStepBudget(40)
+    PPO("MlpPolicy", gym.make("CartPole-mod"), n_steps=16, batch_size=8, n_epochs=1, device="cpu").learn(1000, flat)
+    assert flat.primitive_steps == 40  # no skill_steps in info: one primitive step per agent step
+    with pytest.raises(ValueError, match="budget must be >= 1"):
+        PrimitiveStepBudget(0)
 
 
 # ---------------------------------------------------------------------------------------------- model as a path

@@ -127,9 +127,11 @@ def evaluate_level(
     return metrics_from_batch(batch, level, hierarchy.horizon(level), x_dim), batch
 
 
-def _cell(value: Any) -> str:
+def _cell(value: Any, key: str = "") -> str:
     if value is None:
         return "-"
+    if key == "success_rate":
+        return f"{float(value):.0%}"
     if isinstance(value, bool | int | np.integer):
         return str(int(value))
     value = float(value)
@@ -140,7 +142,7 @@ def metrics_table(metrics: dict[str, Any]) -> str:
     """The per-level metrics as an aligned Markdown table (readable as is on a terminal, too)."""
     n_levels = int(metrics["n_levels"])
     header = ["level", *(_HEADERS[k] for k in LEVEL_KEYS)]
-    rows = [[str(level), *(_cell(metrics[f"level_{level}"].get(k)) for k in LEVEL_KEYS)]
+    rows = [[str(level), *(_cell(metrics[f"level_{level}"].get(k), k) for k in LEVEL_KEYS)]
             for level in range(1, n_levels + 1)]
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
 

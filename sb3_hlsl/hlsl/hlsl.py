@@ -257,10 +257,9 @@ class HLSL(BaseAlgorithm):
             self.observation_space, self.action_space, self.lr_schedule, **policy_kwargs
         )
         self.policy = self.policy.to(self.device)
-        self.trainer = HLSLTrainer(
-            self.policy.hierarchy, self._env_template(), self.schedule, TrainSettings(**self.settings_kwargs),
-            seed=self.seed,
-        )
+        settings = TrainSettings(**self.settings_kwargs)
+        self.settings_kwargs = settings.to_dict()  # canonical types (a loaded zip gives lists for tuples)
+        self.trainer = HLSLTrainer(self.policy.hierarchy, self._env_template(), self.schedule, settings, seed=self.seed)
 
     def _obs_indices(self) -> tuple[int, ...] | None:
         saved = getattr(self, "obs_indices", None)
@@ -403,7 +402,7 @@ class HLSL(BaseAlgorithm):
     def _log_hparams(self) -> None:
         hparams: dict[str, Any] = {**self.hierarchy_kwargs}
         for key, value in self.settings_kwargs.items():
-            hparams[key] = str(value) if isinstance(value, tuple) or value is None else value
+            hparams[key] = value if isinstance(value, bool | int | float | str) else str(value)
         hparams["n_phases"] = len(self.schedule)
         self.logger.record(
             "hparams",

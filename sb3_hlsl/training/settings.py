@@ -95,6 +95,8 @@ class TrainSettings:
                 raise ValueError(f"{name} must be in [0, 100], got {getattr(self, name)!r}")
         if not self.warmup_top_steps or any(int(n) < 1 for n in self.warmup_top_steps):
             raise ValueError(f"warmup_top_steps must be positive integers, got {self.warmup_top_steps!r}")
+        # A saved model's settings come back from JSON with lists: keep the dataclass hashable.
+        object.__setattr__(self, "warmup_top_steps", tuple(int(n) for n in self.warmup_top_steps))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

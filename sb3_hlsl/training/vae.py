@@ -120,8 +120,9 @@ def train_vae(
                     p.grad.clamp_(-clip_value, clip_value)
             grad_norm = float(torch.nn.utils.clip_grad_norm_(params, clip_norm))
             if not (torch.isfinite(terms.total) and grad_norm == grad_norm and grad_norm != float("inf")):
+                loss_value = float(terms.total.detach())
                 raise NonFiniteLossError(
-                    f"level-{level} loss became {float(terms.total.detach())} (gradient norm {grad_norm}) at step {step}; "
+                    f"level-{level} loss became {loss_value} (gradient norm {grad_norm}) at step {step}; "
                     "the parameters were not updated"
                 )
             optimizer.step()
