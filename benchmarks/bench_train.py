@@ -39,6 +39,7 @@ class PhaseTimer(TrainerHooks):
         self.steps_at_start = 0
         self.grads_at_start = 0
         self.start = time.perf_counter()
+        self.cpu_start = time.process_time()
 
     def on_iteration_end(self, record: IterationRecord) -> None:
         self.sample += record.sampling_seconds
@@ -53,6 +54,7 @@ class PhaseTimer(TrainerHooks):
             "bootstrap": phase.bootstrap,
             "iterations": phase.iterations,
             "wall_s": round(time.perf_counter() - self.start, 2),
+            "cpu_s": round(time.process_time() - self.cpu_start, 2),
             "sampling_s": round(self.sample, 2),
             "gradient_s": round(self.train, 2),
             "env_steps": record.env_steps - self.steps_at_start,
@@ -60,7 +62,8 @@ class PhaseTimer(TrainerHooks):
         }
         print(
             f"phase {row['phase']:2d} level {phase.level} boot {phase.bootstrap!s:4} C={phase.iterations} "
-            f"wall {row['wall_s']:7.1f}s  sampling {row['sampling_s']:6.1f}s  gradient {row['gradient_s']:6.1f}s  "
+            f"wall {row['wall_s']:7.1f}s  cpu {row['cpu_s']:7.1f}s  "
+            f"sampling {row['sampling_s']:6.1f}s  gradient {row['gradient_s']:6.1f}s  "
             f"env steps {row['env_steps']:>10,}  gradient steps {row['gradient_steps']:>6,}",
             flush=True,
         )
@@ -85,6 +88,7 @@ class PhaseTimer(TrainerHooks):
         self.steps_at_start = record.env_steps
         self.grads_at_start = record.gradient_steps
         self.start = time.perf_counter()
+        self.cpu_start = time.process_time()
 
 
 def main() -> None:
@@ -105,14 +109,17 @@ def main() -> None:
     trainer = HLSLTrainer(hierarchy, env, schedule, settings, seed=args.seed)
     rows: list[dict] = []
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     trainer.run(PhaseTimer(trainer, config.n_levels, rows))
     total = time.perf_counter() - t0
-    print(f"total wall {total:.1f}s ({total / 60:.1f} min), env steps {trainer.env_steps:,}, "
+    cpu = time.process_time() - cpu0
+    print(f"total wall {total:.1f}s ({total / 60:.1f} min), process CPU {cpu:.1f}s ({cpu / 60:.1f} min), "
+          f"env steps {trainer.env_steps:,}, "
           f"gradient steps {trainer.gradient_steps:,}", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"seed": args.seed, "total_s": total, "env_steps": trainer.env_steps,
-                       "gradient_steps": trainer.gradient_steps, "phases": rows}, f, indent=1)
+                       "cpu_s": cpu, "gradient_steps": trainer.gradient_steps, "phases": rows}, f, indent=1)
 
 
 if __name__ == "__main__":

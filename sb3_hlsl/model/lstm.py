@@ -147,13 +147,15 @@ class BiLayerNormLSTM(nn.Module):
         x_proj = torch.einsum("dnti,dgi->dntg", torch.stack((x, x_rev)), w_ih)
         h = x.new_zeros(2, n, h_size)
         c = x.new_zeros(2, n, h_size)
-        # Gather the state at step len-1 on the fly instead of keeping every output.
-        last_step = (lengths - 1).view(1, n, 1)
-        summary = x.new_zeros(2, n, h_size)
+        outputs = []
         for step in range(t_max):
             gates = (x_proj[:, :, step] + torch.bmm(h, w_hh_t)).view(2, n, 4, h_size)
             h, c = _cell_update(gates, c, gate_gain, gate_bias, cell_gain, cell_bias)
-            summary = torch.where(last_step == step, h, summary)
+            outputs.append(h)
+        # Both directions' summaries sit at step len-1 (the backward run read the valid prefix reversed).
+        stacked = torch.stack(outputs, dim=2)  # (2, N, T, H)
+        index = (lengths - 1).view(1, n, 1, 1).expand(2, n, 1, h_size)
+        summary = stacked.gather(2, index).squeeze(2)  # (2, N, H)
         return torch.cat((summary[0], summary[1]), dim=-1)
 
 

@@ -46,7 +46,7 @@ def freeze_all_but(hierarchy: SkillHierarchy, level: int) -> None:
 
 def make_optimizer(hierarchy: SkillHierarchy, level: int, learning_rate: float) -> torch.optim.Optimizer:
     """Adam on the level's parameters (the reference's AdamW with weight decay 0)."""
-    return torch.optim.Adam(list(hierarchy.level_parameters(level)), lr=learning_rate)
+    return torch.optim.Adam(list(hierarchy.level_parameters(level)), lr=learning_rate, foreach=True)
 
 
 def elbo_terms(
@@ -115,10 +115,8 @@ def train_vae(
             terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()
-            for p in params:
-                if p.grad is not None:
-                    p.grad.clamp_(-clip_value, clip_value)
-            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, clip_norm))
+            torch.nn.utils.clip_grad_value_(params, clip_value, foreach=True)
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, clip_norm, foreach=True))
             if not (torch.isfinite(terms.total) and grad_norm == grad_norm and grad_norm != float("inf")):
                 loss_value = float(terms.total.detach())
                 raise NonFiniteLossError(
