@@ -202,30 +202,15 @@ class HLSL(BaseAlgorithm):
             )
         _check_env_spaces(env)
         quick = isinstance(schedule, str) and schedule == "quick"
-        self.hierarchy_kwargs = {
-            "n_levels": n_levels, "latent_dim": latent_dim, "encoder_hidden": encoder_hidden,
-            "decoder_hidden": decoder_hidden, "decoder_layers": decoder_layers, "primitive_pairs": primitive_pairs,
-            "chunk_length": chunk_length, "n_chunks": n_chunks, "code_scale": code_scale,
-        }
+        args = locals()
+        self.hierarchy_kwargs = {name: args[name] for name in _HIERARCHY_FIELDS}
         HierarchyConfig(**self.hierarchy_kwargs)  # validate early, with its messages
-        self.settings_kwargs: dict[str, Any] = {
-            "grid_points_per_dim": grid_points_per_dim or (QUICK_SETTINGS["grid_points_per_dim"] if quick else 20),
-            "n_selected": n_selected, "learning_rate": learning_rate, "batch_size": batch_size,
-            "grad_clip_value": grad_clip_value, "grad_clip_norm": grad_clip_norm,
-            "primitive_random_sequences": primitive_random_sequences
-            or (QUICK_SETTINGS["primitive_random_sequences"] if quick else 240),
-            "primitive_rounds": primitive_rounds, "primitive_block": primitive_block,
-            "bootstrap_buffer": bootstrap_buffer or (QUICK_SETTINGS["bootstrap_buffer"] if quick else 600),
-            "bootstrap_level2_share": bootstrap_level2_share, "repulsion_prob": repulsion_prob,
-            "logistic_epochs_primitive": logistic_epochs_primitive,
-            "bootstrap_initial_epochs": bootstrap_initial_epochs,
-            "logistic_epochs_level": logistic_epochs_level, "argmax_percentile": argmax_percentile,
-            "warm_percentile": warm_percentile, "length_floor_ratio": length_floor_ratio,
-            "selection_warmup_top_steps": selection_warmup_top_steps, "warmup_top_steps": tuple(warmup_top_steps),
-            "fix_mask_padding": fix_mask_padding, "fix_cap_edge_flips": fix_cap_edge_flips,
-            "fix_full_grid_draws": fix_full_grid_draws, "fix_random_bootstrap_split": fix_random_bootstrap_split,
-            "skip_discarded_sampling": skip_discarded_sampling,
-        }
+        self.settings_kwargs: dict[str, Any] = {name: args[name] for name in _SETTINGS_FIELDS}
+        for name, paper_value in (("grid_points_per_dim", 20), ("primitive_random_sequences", 240),
+                                  ("bootstrap_buffer", 600)):
+            if self.settings_kwargs[name] is None:
+                self.settings_kwargs[name] = QUICK_SETTINGS[name] if quick else paper_value
+        self.settings_kwargs["warmup_top_steps"] = tuple(warmup_top_steps)
         TrainSettings(**self.settings_kwargs)
         self.schedule = resolve_schedule(schedule, n_levels, n_cycles, n_level2_cycles)
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
