@@ -90,10 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--env", default=None, help=f"Gymnasium env id (default {DEFAULT_ENV}; on --resume: the run's)")
     train.add_argument("--seed", type=int, default=None, help="random seed (default 0; on --resume: the run's)")
     train.add_argument("--out", default=None, help="run folder (default runs/hlsl-<env>-seed<seed>)")
-    train.add_argument("--levels", type=_positive, default=3, help="number of skill levels (default 3)")
+    train.add_argument("--levels", type=_positive, default=3,
+                       help="number of skill levels (default 3; on --resume: the run's)")
     train.add_argument("--schedule", choices=("default", "quick"), default="default",
-                       help="'default': the paper's schedule (hours); 'quick': one short iteration per phase "
-                       "(a minute: smoke tests and demos)")
+                       help="'default': the reference schedule (19 phases for 3 levels; long); 'quick': one "
+                       "short iteration per phase (a minute: smoke tests and demos). On --resume: the run's")
     mode = train.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true",
                       help="continue the run in OUT from checkpoints/latest.zip or interrupted.zip (the newer)")
@@ -298,20 +299,14 @@ def _newest_checkpoint(checkpoints: pathlib.Path) -> pathlib.Path | None:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-
     from sb3_hlsl.hlsl.hlsl import HLSL, TrainingDivergedError
 
-    if args.out is not None:
-        out = pathlib.Path(args.out)
-        info = _read_run_file(out) if args.resume else {}
-    else:
-        info = {}
+    # On --resume with --out, the run's own env and seed (run.json) are the defaults.
+    info = _read_run_file(pathlib.Path(args.out)) if args.resume and args.out is not None else {}
     env_id = args.env or info.get("env") or DEFAULT_ENV
     seed = args.seed if args.seed is not None else int(info.get("seed", 0))
-    if args.out is None:
-        out = pathlib.Path("runs") / f"hlsl-{env_id.replace('/', '_').replace(':', '_')}-seed{seed}"
-        if args.resume:
-            info = _read_run_file(out)
+    safe_env = env_id.replace("/", "_").replace(":", "_")
+    out = pathlib.Path(args.out) if args.out is not None else pathlib.Path("runs") / f"hlsl-{safe_env}-seed{seed}"
     _check_env_id(env_id)
     checkpoints, tb = out / "checkpoints", out / "tb"
     model_file = out / "model.zip"
@@ -419,7 +414,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _cmd_render(args: argparse.Namespace) -> int:
     from gymnasium.error import DependencyNotInstalled
 
-    from sb3_hlsl.evaluation.video import EVAL_ENV_ID, skill_video
+    from sb3_hlsl.evaluation.video import EVAL_ENV_ID, default_steps, skill_video
 
     path = _resolve_model(args.model)
     env_id = args.env or EVAL_ENV_ID
@@ -431,9 +426,12 @@ def _cmd_render(args: argparse.Namespace) -> int:
     out = pathlib.Path(args.out) if args.out is not None else path.parent / f"skills_level{level}.mp4"
     if out.suffix.lower() != ".mp4":
         raise CLIError(f"--out must be an .mp4 file, got {str(out)!r}")
+    steps = args.steps if args.steps is not None else default_steps(model.hierarchy, level, args.fps)
+    n_tiles = args.grid ** min(model.hierarchy.latent_dim, 2)
+    print(f"rendering {steps + 1} frames of {n_tiles} level-{level} skills in {env_id} ...", flush=True)
     try:
         result = skill_video(model.hierarchy, level, out, env_id=env_id, points_per_dim=args.grid,
-                             steps=args.steps, fps=args.fps, seed=args.seed)
+                             steps=steps, fps=args.fps, seed=args.seed)
     except DependencyNotInstalled as err:
         raise CLIError(str(err), EXIT_FAILED) from None
     except ValueError as err:

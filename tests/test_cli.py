@@ -153,6 +153,14 @@ def test_report_command(run_dir: pathlib.Path, tmp_path: pathlib.Path, capsys: p
     assert metrics["model"] == str(run_dir / "model.zip")
 
 
+def test_report_numbers_only(run_dir: pathlib.Path, tmp_path: pathlib.Path):
+    out = tmp_path / "numbers"
+    assert main(["report", str(run_dir), "--out", str(out), "--grid", "2", "--no-images"]) == 0  # a run folder works
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["level_3"]["n_skills"] == 4 and metrics["env"] == "CartPole-mod"
+    assert _non_empty(out / "report.md") and not list(out.glob("*.png"))
+
+
 @needs_video
 def test_render_command(run_dir: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
                         capsys: pytest.CaptureFixture[str]):

@@ -532,3 +532,15 @@ def test_nan_loss_without_checkpoint_dir(monkeypatch: pytest.MonkeyPatch, tmp_pa
         model.learn(callback=recorder)
     assert_same_weights(policy_weights(model), recorder.weights[-1])
     assert list(tmp_path.iterdir()) == []  # nothing saved without a checkpoint_dir
+
+
+def test_other_gymnasium_env_trains_with_the_generic_adaptor() -> None:
+    """Any Discrete/Box env works: Acrobot through GymBatchEnv (no state access, so no travel metrics)."""
+    model = HLSL(
+        "Acrobot-v1", schedule="quick", grid_points_per_dim=2, primitive_random_sequences=8, bootstrap_buffer=40, seed=0
+    )
+    assert model.policy.hierarchy.obs_indices == tuple(range(6))
+    model.learn()
+    assert model.trainer.done and model.num_timesteps > 0
+    action, _ = model.predict(model.observation_space.sample())
+    assert model.action_space.contains(int(action))

@@ -129,6 +129,7 @@ def test_gymnasium_check_env(trained_model, level: int) -> None:
     env = SkillWrapper(gym.make("CartPole-mod"), trained_model, level=level, skill_steps=None if level == 1 else 20)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*is different from the unwrapped version.*")
+        warnings.filterwarnings("ignore", message=".*Box observation space m.* is .*infinity.*")  # CartPole's
         gym_check_env(env, skip_render_check=True)  # incl. the close check, which rebuilds it from env.spec
 
 

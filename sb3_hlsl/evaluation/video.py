@@ -6,7 +6,7 @@ wide track and a 50-degree limit, so skills can show how they drive without bein
 All skills run at once as one batched argmax rollout; the frames are then drawn from the recorded
 states with the env's own ``rgb_array`` renderer (``set_state`` + ``render``), so the video shows
 exactly the trajectories the metrics measure. A tile whose skill falls is frozen on its final state
-and marked red; its label says when it fell.
+and marked red; its label says when it fell. Tiles still up at the end get a green label.
 
 The renderer keeps the camera on the cart, and the evaluation env draws a small cart on a 200 m
 view, so each tile is the central band of the frame around the cart (track, cart, pole, tick
@@ -145,12 +145,12 @@ def skill_video(
     n = skills.shape[0]
     batch_env = make_batch_env(env_id, n, seed)
     try:
-        kwargs: dict[str, int] = {}
+        codes = torch.from_numpy(skills)
         if level == 1:
-            kwargs["n_steps"] = steps
+            batch, _ = rollout(hierarchy, 1, codes, batch_env, n_steps=steps)
         else:
-            kwargs["n_top_steps"] = math.ceil(steps / hierarchy.sub_skill_period(level))
-        batch, _ = rollout(hierarchy, level, torch.from_numpy(skills), batch_env, **kwargs)
+            top_steps = math.ceil(steps / hierarchy.sub_skill_period(level))
+            batch, _ = rollout(hierarchy, level, codes, batch_env, n_top_steps=top_steps)
     finally:
         close = getattr(batch_env, "close", None)
         if callable(close):
@@ -166,18 +166,19 @@ def skill_video(
     states[ended] = np.broadcast_to(final[:, None, :], states.shape)[ended]
     # Ended within the video; an end exactly at the time limit is a truncation, not a fall.
     raw_lengths = batch.lengths.numpy()
+    assert batch.terminated is not None
     at_limit = limit is not None and steps >= limit
     fell = batch.terminated.numpy() & ((raw_lengths < steps) | ((raw_lengths == steps) & (not at_limit)))
 
     render_env = gym.make(env_id, render_mode="rgb_array")
-    base = render_env.unwrapped
+    base: Any = render_env.unwrapped
     if not callable(getattr(base, "set_state", None)):
         render_env.close()
         raise ValueError(f"{env_id} cannot be rendered from recorded states (its env has no set_state)")
     try:
         render_env.reset(seed=seed)
         probe = base.render()
-        if probe is None:
+        if not isinstance(probe, np.ndarray) or probe.ndim != 3:
             raise ValueError(f"{env_id} did not return an rgb_array frame")
         rows_sl, cols_sl = tile_crop(probe.shape)
         tile_h = rows_sl.stop - rows_sl.start
@@ -218,10 +219,14 @@ def skill_video(
                 for i in range(n):
                     x0, y0 = origins[i]
                     down = fell[i] and t >= lengths[i]
-                    draw.rectangle((x0, y0, x0 + tile_w - 1, y0 + LABEL_HEIGHT - 1),
-                                   fill=(250, 215, 215) if down else (235, 240, 250))
+                    made_it = t == steps and not down
+                    fill = (250, 215, 215) if down else (210, 240, 210) if made_it else (235, 240, 250)
+                    draw.rectangle((x0, y0, x0 + tile_w - 1, y0 + LABEL_HEIGHT - 1), fill=fill)
                     draw.text((x0 + 4, y0 + 2), z_labels[i], fill=(20, 20, 20), font=font)
-                    status = f"fell at step {int(lengths[i])}" if down else f"step {t}"
+                    if down:
+                        status = f"fell at step {int(lengths[i])}"
+                    else:
+                        status = f"up all {steps} steps" if made_it else f"step {t}"
                     x_now = float(states[i, t, 0])
                     draw.text((x0 + 4, y0 + 18), f"{status}   x = {x_now:+.2f} m",
                               fill=(170, 20, 20) if down else (60, 60, 60), font=small)

@@ -13,6 +13,7 @@ training state is consistent, so every callback (checkpoints included) sees a re
 from __future__ import annotations
 
 import copy
+import functools
 import io
 import os
 import pathlib
@@ -35,6 +36,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_hlsl.envs.batch import network_obs_indices
+from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
 from sb3_hlsl.hlsl.policies import HLSLPolicy, SkillState
 from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.training.schedule import Phase, as_schedule, build_schedule, quick_schedule
@@ -250,8 +252,15 @@ class HLSL(BaseAlgorithm):
         saved = getattr(self, "obs_indices", None)
         if saved is not None:
             return tuple(saved)
-        template = self._env_template()
-        indices = None if template is None else network_obs_indices(template)
+        env = self.env
+        if env is None:
+            indices = None
+        elif isinstance(env, DummyVecEnv):
+            indices = network_obs_indices(env.envs[0])
+        else:
+            probe = gym.make(self._env_template())  # type: ignore[arg-type]
+            indices = network_obs_indices(probe)
+            probe.close()
         self.obs_indices = indices
         return indices
 
@@ -261,7 +270,12 @@ class HLSL(BaseAlgorithm):
         if env is None:
             return None
         if isinstance(env, DummyVecEnv):
-            return env.envs[0]
+            inner = env.envs[0]
+            base_spec = inner.unwrapped.spec
+            if isinstance(inner.unwrapped, CartPoleModEnv) or base_spec is None:
+                return inner  # CartPole-mod: copied into its NumPy twin; no spec: the adaptor says why
+            # Copies come from the base env's spec: SB3's Monitor wrapper cannot be re-created from a spec.
+            return functools.partial(gym.make, base_spec)  # type: ignore[return-value]
         spec = env.get_attr("spec")[0]
         if spec is None:
             raise ValueError("HLSL needs an env made with gym.make (a spec) when it is inside a subprocess VecEnv")

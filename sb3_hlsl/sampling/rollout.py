@@ -211,10 +211,18 @@ def rollout(
         lengths=lengths_t,
         level=level,
         terminated=torch.from_numpy(ended),
-        final_states=env.get_state(),
+        final_states=_final_states(env),
         skills=(skills[:, 0] if step_codes else skills).clone(),
     )
     return batch, codes_seen
+
+
+def _final_states(env: BatchEnv) -> np.ndarray | None:
+    """Where every copy ended, or None for envs that cannot report their state (no warm-ups then)."""
+    try:
+        return env.get_state()
+    except NotImplementedError:
+        return None
 
 
 @torch.no_grad()
@@ -233,5 +241,6 @@ def warm_up_states(
     next rollout resets instead (as the reference does).
     """
     batch, _ = rollout(hierarchy, level, skills, env, n_top_steps=n_top_steps, generator=generator)
-    assert batch.final_states is not None and batch.terminated is not None
-    return batch.final_states, ~batch.terminated.numpy(), batch.n_steps
+    assert batch.terminated is not None
+    # get_state() again, not batch.final_states: an env without state access raises its clear error here.
+    return env.get_state(), ~batch.terminated.numpy(), batch.n_steps

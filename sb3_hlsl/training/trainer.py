@@ -447,7 +447,10 @@ class HLSLTrainer:
         batch, _ = rollout(self.hierarchy, level, self.grid, env, generator=self.generator)
         self._count_env_steps(batch.n_steps, hooks)
         self._reset_batch = batch if level > 1 else None
-        metrics = skill_metrics(self.hierarchy, level, env, self.grid, rollout_batch=batch)
+        # Travel is the change of observation dim 0 (the cart position on CartPole-mod); envs that
+        # cannot report their final state get no travel statistics.
+        position_dim = 0 if batch.final_states is not None else None
+        metrics = skill_metrics(self.hierarchy, level, env, self.grid, rollout_batch=batch, position_dim=position_dim)
         mu, logvar = grid_posteriors(self.hierarchy, level, batch)
         return metrics, mu.numpy(), logvar.numpy(), batch.lengths.numpy()
 
