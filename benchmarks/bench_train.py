@@ -17,16 +17,12 @@ import os
 import platform
 import time
 
-import gymnasium as gym
 import torch
 
-import sb3_hlsl  # noqa: F401  (registers CartPole-mod)
+from sb3_hlsl import HLSL
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.evaluation.metrics import skill_metrics
-from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.sampling.selection import latent_grid
-from sb3_hlsl.training.schedule import default_schedule, quick_schedule
-from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.training.trainer import HLSLTrainer, IterationRecord, TrainerHooks
 
 
@@ -97,25 +93,27 @@ def main() -> None:
     parser.add_argument("--schedule", choices=["default", "quick"], default="default")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=str, default=None, help="write per-phase rows to this file")
+    parser.add_argument("--save", type=str, default=None, help="save the trained model to this zip")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
           f"threads {torch.get_num_threads()}, seed {args.seed}, schedule {args.schedule}", flush=True)
-    config = HierarchyConfig()
-    env = gym.make("CartPole-mod")
-    hierarchy = SkillHierarchy(4, 2, env.unwrapped.network_obs_indices, config)
-    schedule = default_schedule() if args.schedule == "default" else quick_schedule(config.n_levels)
-    settings = TrainSettings() if args.schedule == "default" else TrainSettings(grid_points_per_dim=5)
-    trainer = HLSLTrainer(hierarchy, env, schedule, settings, seed=args.seed)
+    # Built through HLSL so the networks are initialised exactly as HLSL(seed=...) initialises them.
+    model = HLSL("CartPole-mod", schedule=args.schedule, seed=args.seed)
+    trainer = model.trainer
+    n_levels = model.n_levels
     rows: list[dict] = []
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    trainer.run(PhaseTimer(trainer, config.n_levels, rows))
+    trainer.run(PhaseTimer(trainer, n_levels, rows))
     total = time.perf_counter() - t0
     cpu = time.process_time() - cpu0
     print(f"total wall {total:.1f}s ({total / 60:.1f} min), process CPU {cpu:.1f}s ({cpu / 60:.1f} min), "
           f"env steps {trainer.env_steps:,}, "
           f"gradient steps {trainer.gradient_steps:,}", flush=True)
+    if args.save:
+        model.num_timesteps = trainer.env_steps
+        model.save(args.save)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"seed": args.seed, "total_s": total, "env_steps": trainer.env_steps,
