@@ -8,8 +8,6 @@ step) and every sub-sequence of a level as one batch.
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import Tensor, nn
 
@@ -158,7 +156,3 @@ class BiLayerNormLSTM(nn.Module):
         summary = stacked.gather(2, index).squeeze(2)  # (2, N, H)
         return torch.cat((summary[0], summary[1]), dim=-1)
 
-
-def xavier_bound(fan_in: int, fan_out: int, gain: float) -> float:
-    """Bound of Xavier-uniform init (kept for documentation/tests of the init rule)."""
-    return gain * math.sqrt(6.0 / (fan_in + fan_out))

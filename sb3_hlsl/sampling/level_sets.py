@@ -94,19 +94,17 @@ def sample_level_sets(
         [argmax_replace_prob if s == 0 else repulsion_prob for _ in variants for s in range(per_variant)]
     ).repeat_interleave(n)
     source = torch.arange(len(variants) * per_variant).repeat_interleave(n)
-    states = None
-    usable = np.ones(total, dtype=bool)
+    states: np.ndarray | None = None
+    usable = np.zeros(total, dtype=bool)  # rows that start from a warm-up's end (the rest are reset)
     env_steps = 0
     if any(v.warm_level is not None for v in variants):
-        states = np.zeros((total, 0))
-        chunks = []
+        if grid is None:
+            raise ValueError("warm-up start variants need the latent grid to draw their old-model skills from")
+        chunks: list[np.ndarray | None] = []
         for k, variant in enumerate(variants):
             rows = slice(k * per_variant * n, (k + 1) * per_variant * n)
-            if grid is None and variant.warm_level is not None:
-                raise ValueError("warm-up variants need the latent grid")
             s, ok, steps = start_states(
-                variant, per_variant * n, old, grid if grid is not None else skills, env_factory, rng, generator,
-                code_pool_size,
+                variant, per_variant * n, old, grid, env_factory, rng, generator, code_pool_size
             )
             env_steps += steps
             chunks.append(s)
@@ -114,9 +112,6 @@ def sample_level_sets(
                 usable[rows] = ok
         state_dim = next(c.shape[1] for c in chunks if c is not None)
         states = np.concatenate([c if c is not None else np.zeros((per_variant * n, state_dim)) for c in chunks])
-        for k, variant in enumerate(variants):
-            if variant.warm_level is None:
-                usable[k * per_variant * n : (k + 1) * per_variant * n] = False
     batch, _ = rollout(
         hierarchy,
         level,
@@ -124,7 +119,7 @@ def sample_level_sets(
         env_factory(total),
         replace_prob=prob,
         start_states=states,
-        start_mask=usable if states is not None else None,
+        start_mask=None if states is None else usable,
         generator=generator,
     )
     batch.source = source

@@ -177,7 +177,6 @@ def as_schedule(schedule: Sequence[Phase | Mapping[str, Any]] | Iterable[Phase],
         phases.append(entry)
     if not phases:
         raise ValueError("the schedule is empty: give at least one phase")
-    trained = {p.level for p in phases}
     for index, phase in enumerate(phases):
         needed = set(range(1, phase.level)) if phase.level > 1 else set()
         before = {p.level for p in phases[:index]}
@@ -191,5 +190,4 @@ def as_schedule(schedule: Sequence[Phase | Mapping[str, Any]] | Iterable[Phase],
             raise ValueError(
                 f"schedule phase {index} bootstraps on level {phase.bootstrap}, which is not trained before it"
             )
-    del trained
     return phases

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -571,5 +570,3 @@ def _batch_from_dict(saved: dict[str, Any]) -> TrajectoryBatch:
         **{name: saved[name] for name in _BATCH_TENSORS}, level=int(saved["level"]), skills=saved["skills"]
     )
 
-
-ProgressCallback = Callable[[IterationRecord], None]
