@@ -325,8 +325,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
         except (FileNotFoundError, ValueError) as err:
             raise CLIError(str(err)) from None
         model = _load_model(start, env=_train_env(env_id), checkpoint_dir=str(checkpoints), tensorboard_log=str(tb))
-        # The zip's JSON turns tuple settings into lists, which TensorBoard's hparams logging rejects on resume.
-        model.settings_kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in model.settings_kwargs.items()}
         t = model.trainer
         if t.done:
             print(f"the run in {out} has already finished its schedule ({start.relative_to(out)}); "

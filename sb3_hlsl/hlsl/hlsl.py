@@ -455,6 +455,9 @@ class HLSL(BaseAlgorithm):
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".zip", dir=target.parent)
         os.close(fd)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes owner-only files; a model is an ordinary file
         try:
             super().save(tmp, exclude, include)
             os.replace(tmp, target)
