@@ -544,3 +544,12 @@ def test_other_gymnasium_env_trains_with_the_generic_adaptor() -> None:
     assert model.trainer.done and model.num_timesteps > 0
     action, _ = model.predict(model.observation_space.sample())
     assert model.action_space.contains(int(action))
+
+
+def test_zero_budget_trains_nothing() -> None:
+    """As in SB3: learn(total_timesteps=0) samples and trains nothing."""
+    model = tiny_model()
+    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    model.learn(total_timesteps=0)
+    assert model.num_timesteps == 0 and model.trainer.phase_index == 0 and model.trainer.iteration == 0
+    assert all(torch.equal(before[k], v) for k, v in model.policy.state_dict().items())

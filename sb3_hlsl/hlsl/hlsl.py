@@ -336,7 +336,7 @@ class HLSL(BaseAlgorithm):
         self._log_hparams()
         self._snapshot()
         try:
-            while not self.trainer.done:
+            while not self.trainer.done and (self._budget is None or self.num_timesteps < self._budget):
                 callback.on_rollout_start()
                 try:
                     self.trainer.run_iteration(hooks)
@@ -349,7 +349,7 @@ class HLSL(BaseAlgorithm):
                     ) from exc
                 callback.on_rollout_end()
                 self._snapshot()
-                if hooks.stop or (self._budget is not None and self.num_timesteps >= self._budget):
+                if hooks.stop:
                     break
         except KeyboardInterrupt:
             path = self._restore_snapshot_and_save("interrupted")
