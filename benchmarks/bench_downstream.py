@@ -167,7 +167,7 @@ def run_one(task: str, agent: str, seed: int, budget: int, model_path: str, eval
         "hyperparameters": hp, "primitive_steps": callback.primitive_steps, "agent_steps": int(ppo.num_timesteps),
         "train_seconds": round(train_s, 1), "eval_returns": returns, "eval_successes": successes,
         "eval_return": float(np.mean(returns)), "eval_success": float(np.mean(successes)),
-        "curve": [[s, round(r, 4), bool(ok)] for s, r, ok in callback.episodes],
+        "n_episodes": len(callback.episodes), "curve": binned_curve(callback.episodes, budget),
     }
 
 
@@ -213,24 +213,30 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def binned_curve(curve: list[list[Any]], budget: int, n_bins: int = 20) -> np.ndarray:
-    """Mean training-episode return per primitive-step bin (NaN where no episode ended in a bin)."""
-    out = np.full(n_bins, np.nan)
-    if not curve:
-        return out
-    steps = np.array([c[0] for c in curve], dtype=np.float64)
-    rets = np.array([c[1] for c in curve], dtype=np.float64)
-    idx = np.minimum((steps / budget * n_bins).astype(int), n_bins - 1)
-    for b in range(n_bins):
-        sel = idx == b
-        if sel.any():
-            out[b] = rets[sel].mean()
-    return out
+def binned_curve(episodes: list[tuple[int, float, bool | None]], budget: int, n_bins: int = 40) -> dict[str, list]:
+    """Training episodes -> mean return / success per primitive-step bin (None where no episode ended).
+
+    Raw episode lists are 10^3-10^4 entries per run (an agent that drops the pole at once has
+    ~12 000 episodes in 200k steps), so the JSON keeps only these bins.
+    """
+    ret: list[float | None] = [None] * n_bins
+    suc: list[float | None] = [None] * n_bins
+    count = [0] * n_bins
+    if episodes:
+        steps = np.array([e[0] for e in episodes], dtype=np.float64)
+        rets = np.array([e[1] for e in episodes], dtype=np.float64)
+        oks = np.array([bool(e[2]) for e in episodes], dtype=np.float64)
+        idx = np.minimum((steps / budget * n_bins).astype(int), n_bins - 1)
+        for b in range(n_bins):
+            sel = idx == b
+            count[b] = int(sel.sum())
+            if count[b]:
+                ret[b], suc[b] = round(float(rets[sel].mean()), 4), round(float(oks[sel].mean()), 4)
+    centres = [round((b + 0.5) * budget / n_bins) for b in range(n_bins)]
+    return {"steps": centres, "return": ret, "success": suc, "episodes": count}
 
 
-def plot_curves(
-    runs: list[dict[str, Any]], tasks: list[str], agents: list[str], budget: int, path: pathlib.Path
-) -> bool:
+def plot_curves(runs: list[dict[str, Any]], tasks: list[str], agents: list[str], path: pathlib.Path) -> bool:
     try:
         import matplotlib
 
@@ -239,15 +245,14 @@ def plot_curves(
     except ImportError:
         warnings.warn("matplotlib is not installed: no learning-curve plot", stacklevel=2)
         return False
-    n_bins = 20
-    x = (np.arange(n_bins) + 0.5) * budget / n_bins
     fig, axes = plt.subplots(1, len(tasks), figsize=(6.5 * len(tasks), 4.5), squeeze=False)
     for ax, task in zip(axes[0], tasks):
         for agent in agents:
             mine = [r for r in runs if r["task"] == task and r["agent"] == agent]
             if not mine:
                 continue
-            curves = np.stack([binned_curve(r["curve"], budget, n_bins) for r in mine])
+            x = np.asarray(mine[0]["curve"]["steps"], dtype=np.float64)
+            curves = np.array([[np.nan if v is None else v for v in r["curve"]["return"]] for r in mine])
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN bins
                 mean = np.nanmean(curves, axis=0)
@@ -281,9 +286,18 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (each uses one torch thread)")
     parser.add_argument("--out", default="benchmarks/results/downstream")
+    parser.add_argument("--from-json", default=None, help="only re-print the table and re-draw the plot of a "
+                                                          "finished run's downstream.json (into --out)")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.from_json is not None:
+        saved = json.loads(pathlib.Path(args.from_json).read_text())
+        cfg = saved["config"]
+        summary = summarise(saved["runs"], cfg["tasks"], cfg["agents"])
+        print(f"{cfg['command']}\n{cfg['machine']}\n{format_table(summary)}")
+        plot_curves(saved["runs"], cfg["tasks"], cfg["agents"], out / "downstream_curves.png")
+        return summary
     model_path = args.model
     if model_path is None:
         import torch
@@ -329,7 +343,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     print(f"\nfinal greedy evaluation ({args.eval_episodes} episodes per agent), mean over seeds "
           f"[95% bootstrap CI]; budget {args.budget:,} primitive steps; total {time.perf_counter() - start:.0f}s")
     print(table)
-    if plot_curves(runs, args.tasks, args.agents, args.budget, out / "downstream_curves.png"):
+    if plot_curves(runs, args.tasks, args.agents, out / "downstream_curves.png"):
         print(f"learning curves: {out / 'downstream_curves.png'}")
     print(f"results: {out / 'downstream.json'}")
     return summary
