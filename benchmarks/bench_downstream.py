@@ -119,21 +119,6 @@ def make_env(task: str, agent: str, model: Any) -> gym.Env:
     return env
 
 
-def evaluate(agent: Any, env: gym.Env, n_episodes: int, seed: int) -> tuple[list[float], list[bool]]:
-    """Greedy returns (the inner Monitor's, in primitive steps) and successes on ``n_episodes`` episodes."""
-    returns, successes = [], []
-    for k in range(n_episodes):
-        obs, _ = env.reset(seed=seed + k)
-        done = False
-        while not done:
-            action, _ = agent.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-        returns.append(float(info["episode"]["r"]))
-        successes.append(bool(info.get("is_success", False)))
-    return returns, successes
-
-
 def run_one(task: str, agent: str, seed: int, budget: int, model_path: str, eval_episodes: int) -> dict[str, Any]:
     """Train one PPO agent to ``budget`` primitive steps and evaluate it (runs in a worker process)."""
     import torch
@@ -144,6 +129,7 @@ def run_one(task: str, agent: str, seed: int, budget: int, model_path: str, eval
 
     import sb3_hlsl  # noqa: F401  (registers the tasks)
     from sb3_hlsl import HLSL
+    from sb3_hlsl.evaluation.downstream import evaluate_task
     from sb3_hlsl.wrappers import PrimitiveStepBudget
 
     kind, _ = agent_steps(agent)
@@ -161,7 +147,7 @@ def run_one(task: str, agent: str, seed: int, budget: int, model_path: str, eval
     callback = PrimitiveStepBudget(budget)
     ppo.learn(total_timesteps=budget, callback=callback)  # stopped by the callback at `budget` primitive steps
     train_s = time.perf_counter() - start
-    returns, successes = evaluate(ppo, make_env(task, agent, model), eval_episodes, seed=1_000_000 + 1000 * seed)
+    returns, successes = evaluate_task(ppo, make_env(task, agent, model), eval_episodes, seed=1_000_000 + 1000 * seed)
     return {
         "task": task, "agent": agent, "seed": seed, "budget": budget, "primitive_steps_per_action": n,
         "hyperparameters": hp, "primitive_steps": callback.primitive_steps, "agent_steps": int(ppo.num_timesteps),

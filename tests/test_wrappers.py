@@ -394,3 +394,20 @@ def test_other_bad_arguments(trained_model, tmp_path) -> None:
     with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
         SkillWrapper(gym.make("CartPole-mod"), trained_model, level=1).step(np.zeros(2, np.float32))
     assert math.isclose(DEFAULT_LATENT_SCALE, 2.3263478740408408)
+
+
+def test_evaluate_task_reads_the_inner_monitor_and_needs_it(tmp_path) -> None:
+    """Task returns come from the Monitor inside the SkillWrapper, in primitive steps."""
+    from sb3_hlsl.evaluation.downstream import evaluate_task
+
+    class Constant:
+        def predict(self, obs, deterministic=True):
+            return np.zeros(2, dtype=np.float32), None
+
+    model = tiny_model()
+    env = SkillWrapper(Monitor(gym.make("CartPole-mod")), model, level=2)
+    returns, successes = evaluate_task(Constant(), env, n_episodes=2, seed=0)
+    # CartPole-mod pays 1 per primitive step: the return is the episode length in primitive steps.
+    assert len(returns) == 2 and all(r >= 1 for r in returns) and successes == [False, False]
+    with pytest.raises(ValueError, match="needs a Monitor inside"):
+        evaluate_task(Constant(), SkillWrapper(gym.make("CartPole-mod"), model, level=2), n_episodes=1, seed=0)
