@@ -149,7 +149,9 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        if self._state is not None and not np.array_equal(self.env.unwrapped.get_state(), self._state):
+        if self._state is not None and not np.array_equal(
+            self.env.unwrapped.get_state(), self._state  # type: ignore[attr-defined]
+        ):
             raise RuntimeError(
                 "the inner env's state changed since the wrapper's last step or reset (env.unwrapped.set_state?): "
                 "the first action would be chosen from a stale observation; use SkillWrapper.set_state(state)"

@@ -567,7 +567,7 @@ def resolve_schedule(
         raise ValueError(f"unknown schedule {schedule!r}: use 'default', 'quick' or a list of Phase entries")
     if not isinstance(schedule, Sequence):
         raise TypeError(f"schedule must be a name or a list of phases, got {type(schedule).__name__}")
-    return as_schedule(schedule, n_levels)
+    return as_schedule(list(schedule), n_levels)  # type: ignore[arg-type]
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:

@@ -69,7 +69,7 @@ class HLSLPolicy(BasePolicy):
     def n_levels(self) -> int:
         return self.hierarchy.n_levels
 
-    def _predict(self, observation: Tensor, deterministic: bool = True) -> Tensor:
+    def _predict(self, observation: Tensor, deterministic: bool = True) -> Tensor:  # type: ignore[override]
         """Stateless fallback: the prior-mean skill of the top level at its first step."""
         level = self.n_levels
         stack = SkillStack(self.hierarchy, level, torch.zeros(observation.shape[0], self.hierarchy.latent_dim))
@@ -111,7 +111,7 @@ class HLSLPolicy(BasePolicy):
         if obs.ndim != 2 or obs.shape[1] != self.hierarchy.obs_dim:
             raise ValueError(
                 f"observation must have shape ({self.hierarchy.obs_dim},) or (n_envs, {self.hierarchy.obs_dim}), "
-                f"got {np.shape(observation)}"
+                f"got {np.shape(observation)}"  # type: ignore[arg-type]
             )
         n_envs, latent = obs.shape[0], self.hierarchy.latent_dim
         skills = None if skill is None else self._check_skill(skill, n_envs)

@@ -103,7 +103,7 @@ class SkillHierarchy(nn.Module):
 
     def keep(self, obs: Tensor) -> Tensor:
         """Select the observation dimensions the networks see: (..., obs_dim) -> (..., F)."""
-        return obs.index_select(-1, self._obs_index)
+        return obs.index_select(-1, self._obs_index)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ encoders
     def encode(
@@ -119,25 +119,34 @@ class SkillHierarchy(nn.Module):
         if level == 1:
             if actions is None:
                 raise ValueError("the primitive encoder needs the recorded actions")
-            return self.levels[0].encoder(kept, actions)
+            primitive = self.levels[0]
+            assert isinstance(primitive, PrimitiveLevel)
+            return primitive.encoder(kept, actions)
         expected = self.horizon(level)
         if obs.shape[1] != expected:
             raise ValueError(f"level-{level} trajectories must have {expected} steps, got {obs.shape[1]}")
         if lengths is None:
             lengths = torch.full((obs.shape[0],), expected, dtype=torch.long, device=obs.device)
-        parts = [self.levels[lv - 1].encoder for lv in range(2, level + 1)]
+        parts = [self._higher(lv).encoder for lv in range(2, level + 1)]
         return encode_level(parts, kept, lengths, self.config.chunk_length)
 
     # ------------------------------------------------------------------ decoders
     def primitive_logits(self, obs: Tensor, z1: Tensor) -> Tensor:
         """pi_1 logits (..., n_actions) for full observations (..., obs_dim) and level-1 codes (..., latent)."""
-        return self.levels[0].decoder(self.keep(obs), z1)
+        primitive = self.levels[0]
+        assert isinstance(primitive, PrimitiveLevel)
+        return primitive.decoder(self.keep(obs), z1)
 
     def sub_skill(self, level: int, obs: Tensor, z: Tensor) -> Tensor:
         """f_level(s, z_level): the level-(level-1) code a level-``level`` skill selects in ``obs``."""
         if level < 2:
             raise ValueError("level-1 skills have no sub-skill")
-        return self.level_module(level).decoder(self.keep(obs), z)
+        return self._higher(level).decoder(self.keep(obs), z)
+
+    def _higher(self, level: int) -> HigherLevel:
+        module = self.level_module(level)
+        assert isinstance(module, HigherLevel)
+        return module
 
     def step_codes(self, level: int, obs: Tensor, z: Tensor) -> Tensor:
         """Teacher forcing: the level-1 code in force at every step of level-``level`` trajectories.

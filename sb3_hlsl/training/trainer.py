@@ -121,7 +121,7 @@ class HLSLTrainer:
     def __init__(
         self,
         hierarchy: SkillHierarchy,
-        env: gym.Env | str,
+        env: gym.Env | str | None,
         schedule: list[Phase],
         settings: TrainSettings | None = None,
         seed: int | None = None,
@@ -130,7 +130,7 @@ class HLSLTrainer:
         self.env_template = env
         self.schedule = list(schedule)
         self.settings = settings or TrainSettings()
-        seed = int(np.random.SeedSequence().entropy % (2**63)) if seed is None else int(seed)
+        seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1) if seed is None else int(seed)
         self.rng = np.random.default_rng(seed)
         self.generator = torch.Generator().manual_seed(seed)
         self.grid = torch.from_numpy(latent_grid(self.settings.grid_points_per_dim, hierarchy.latent_dim))
@@ -324,6 +324,8 @@ class HLSLTrainer:
         """A batch of ``n`` env copies, re-seeded from the run's generator (so runs are reproducible)."""
         env = self._envs.get(n)
         if env is None:
+            if self.env_template is None:
+                raise ValueError("the trainer has no env to sample from: give the model an env (set_env)")
             env = make_batch_env(self.env_template, n, time_limit=False)
             self._envs[n] = env
         env.seed(int(self.rng.integers(2**31)))
