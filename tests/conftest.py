@@ -14,6 +14,8 @@ import pytest
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
+
 torch.set_num_threads(1)
 
 #: the smallest configuration that still trains every level: 3 x 3 grid, few random sequences
@@ -143,3 +145,17 @@ def multi_iteration_reference():
 def obs() -> np.ndarray:
     """A CartPole-mod observation near the upright start."""
     return np.array([0.01, -0.02, 0.03, 0.01], dtype=np.float32)
+
+
+#: a tiny hierarchy config for evaluation/atlas tests: horizons 3 / 12 / 36
+TINY_CONFIG = HierarchyConfig(encoder_hidden=4, decoder_hidden=8, decoder_layers=1, chunk_length=3, n_chunks=4)
+
+
+def tiny_hierarchy(seed: int = 0) -> SkillHierarchy:
+    """Horizons 3 / 12 / 36; weights scaled up so the skills differ from each other."""
+    torch.manual_seed(seed)
+    model = SkillHierarchy(4, 2, (1, 2, 3), TINY_CONFIG)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.mul_(3.0)
+    return model

@@ -7,6 +7,7 @@ import importlib.util
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_hierarchy
 
 from sb3_hlsl.envs import BatchCartPoleMod
 from sb3_hlsl.evaluation.atlas import (
@@ -20,24 +21,11 @@ from sb3_hlsl.evaluation.atlas import (
     skill_atlas_image,
     survival_colour,
 )
-from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
 
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("matplotlib") is None, reason="needs matplotlib")
 
-TINY = HierarchyConfig(encoder_hidden=4, decoder_hidden=8, decoder_layers=1, chunk_length=3, n_chunks=4)
-
-
-def tiny_hierarchy(seed: int = 0) -> SkillHierarchy:
-    """Horizons 3 / 12 / 36; weights scaled up so the skills differ from each other."""
-    torch.set_num_threads(1)
-    torch.manual_seed(seed)
-    model = SkillHierarchy(4, 2, (1, 2, 3), TINY)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.mul_(3.0)
-    return model
 
 
 def synthetic_atlas(points: int = 7, horizon: int = 50) -> AtlasData:

@@ -9,27 +9,17 @@ import sys
 import numpy as np
 import pytest
 import torch
+from conftest import tiny_hierarchy
 from gymnasium.error import DependencyNotInstalled
 
 from sb3_hlsl.envs import BatchCartPoleMod, make_batch_env
 from sb3_hlsl.evaluation import SkillMetrics, grid_posteriors, latent_map_image, metrics_from_batch, skill_metrics
-from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
+from sb3_hlsl.model import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
 
 GRID = latent_grid(3, 2)  # 9 skills
-TINY = HierarchyConfig(encoder_hidden=4, decoder_hidden=8, decoder_layers=1, chunk_length=3, n_chunks=4)
-
-
-def tiny_hierarchy(seed: int = 0) -> SkillHierarchy:
-    """Horizons 3 / 12 / 36; weights scaled up so the skills differ from each other."""
-    torch.manual_seed(seed)
-    model = SkillHierarchy(4, 2, (1, 2, 3), TINY)
-    with torch.no_grad():
-        for p in model.parameters():
-            p.mul_(3.0)
-    return model
 
 
 def grid_rollout(model: SkillHierarchy, level: int, env: BatchCartPoleMod) -> TrajectoryBatch:
