@@ -1,7 +1,7 @@
 """Env-steps per second of CartPole-mod: single env, NumPy batch, and Gymnasium's CartPole as reference.
 
-HLSL takes ~10^8 env steps per training run (spec 7.1), so the samplers step a batch of 400-6400
-copies at once. This script measures what that buys on ONE core:
+HLSL takes ~10^8 env steps per training run (docs/algorithm.md, section 7), so the samplers step a
+batch of 400-6400 copies at once. This script measures what that buys on ONE core:
 
 - ``CartPoleModEnv`` stepped in a Python loop (what a naive port would do);
 - ``BatchCartPoleMod.step(actions)`` (mask=None, the samplers' hot path) at B = 1, 400, 6400, with

@@ -1,8 +1,9 @@
 """Speed of the skill hierarchy on CPU: batched hierarchical rollouts and VAE training steps.
 
-HLSL's run time is spent in two places (spec 7.3): argmax rollouts of 400-1600 skills for 70 / 490
-steps (skill selection, data sets, diagnostics) and ~10^4 batch-8 gradient steps per level, which
-are latency-bound. This script measures both with the default 3-level hierarchy on CartPole-mod:
+HLSL's run time is spent in two places (docs/algorithm.md, section 7): argmax rollouts of 400-1600
+skills for 70 / 490 steps (skill selection, data sets, diagnostics) and ~10^4 batch-8 gradient steps
+per level, which are latency-bound. This script measures both with the default 3-level hierarchy on
+CartPole-mod:
 
 (a) rollout throughput (env-steps/s, counting only valid steps, ``batch.n_steps``) of level-2 and
     level-3 argmax rollouts at B = 400 and 1600, for two env variants:
@@ -56,7 +57,10 @@ def make_model(seed: int) -> SkillHierarchy:
 
 
 def skills_for(b: int, seed: int) -> torch.Tensor:
-    """The spec's percentile grid when B is a square (400 = 20^2, 1600 = 40^2), else N(0, I) codes."""
+    """The selection grid (docs/algorithm.md, section 3.1) when B is a square (400 = 20^2, 1600 = 40^2).
+
+    Otherwise B codes drawn from N(0, I).
+    """
     side = math.isqrt(b)
     if side * side == b:
         return torch.from_numpy(latent_grid(side, 2))
@@ -119,7 +123,7 @@ def bench_train_step(
         loss = -(logp * mask).sum() + kl_standard_normal(mu, logvar).sum()
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
-        for p in params:  # spec 4.8: element-wise clamp, then global norm clip
+        for p in params:  # docs/algorithm.md, section 3.4: element-wise clamp, then global norm clip
             if p.grad is not None:
                 p.grad.clamp_(-100.0, 100.0)
         torch.nn.utils.clip_grad_norm_(params, 500.0)

@@ -21,8 +21,8 @@ import torch
 
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs import make_batch_env
-from sb3_hlsl.evaluation.metrics import skill_metrics
 from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.training.diagnostics import skill_metrics
 from sb3_hlsl.training.trainer import HLSLTrainer, IterationRecord, TrainerHooks
 
 
@@ -74,7 +74,7 @@ class PhaseTimer(TrainerHooks):
                 m = skill_metrics(tr.hierarchy, level, env, grid)
                 metrics[level] = m.to_dict()
                 print(
-                    f"    metrics level {level}: reach {m.max_length}: {m.success_rate:6.1%}  median length "
+                    f"    metrics level {level}: reach {m.horizon}: {m.success_rate:6.1%}  median length "
                     f"{m.median_length:6.1f}  travel range {m.travel_range:7.2f} m  std {m.travel_std:6.2f} m",
                     flush=True,
                 )

@@ -26,6 +26,7 @@ import difflib
 import json
 import os
 import pathlib
+import shlex
 import shutil
 import sys
 import warnings
@@ -248,33 +249,7 @@ def _print_report(report: Any) -> None:
     print(f"report: {report.markdown_path}  (metrics: {report.metrics_path})")
 
 
-def _shell_quote(text: str) -> str:
-    import shlex
-
-    return shlex.quote(text)
-
-
 # ---------------------------------------------------------------------------------------------- train
-def _iteration_printer() -> Any:
-    """A callback printing one line per training iteration (used instead of the progress bar)."""
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class IterationPrinter(BaseCallback):
-        def _on_step(self) -> bool:
-            record = self.locals.get("record")
-            if record is not None:
-                m = record.metrics
-                print(
-                    f"level {record.phase.level} | phase {record.phase_index:2d} iteration {record.iteration:2d} | "
-                    f"loss {record.train.loss:9.3f} | median length {m.median_length:6.1f}/{m.max_length} | "
-                    f"success {m.success_rate:5.1%} | env steps {record.env_steps}",
-                    flush=True,
-                )
-            return True
-
-    return IterationPrinter()
-
-
 def _train_env(env_id: str) -> Any:
     """The env HLSL trains on, as a one-env DummyVecEnv.
 
@@ -299,6 +274,7 @@ def _newest_checkpoint(checkpoints: pathlib.Path) -> pathlib.Path | None:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from sb3_hlsl.hlsl.callbacks import IterationPrinter
     from sb3_hlsl.hlsl.hlsl import HLSL, TrainingDivergedError
 
     # On --resume with --out, the run's own env and seed (run.json) are the defaults.
@@ -339,9 +315,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 "over with --force"
             )
         try:
+            grid = {} if args.grid_points is None else {"grid_points_per_dim": args.grid_points}
             model = HLSL(
                 _train_env(env_id), n_levels=args.levels, schedule=args.schedule, seed=seed, verbose=0,
-                grid_points_per_dim=args.grid_points, checkpoint_dir=str(checkpoints), tensorboard_log=str(tb),
+                checkpoint_dir=str(checkpoints), tensorboard_log=str(tb), **grid,
             )
         except (ValueError, TypeError) as err:
             raise CLIError(str(err).splitlines()[0]) from None
@@ -355,7 +332,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         (out / RUN_FILE).write_text(json.dumps(run, indent=2) + "\n")
         print(f"training HLSL on {env_id} (seed {seed}, {args.levels} levels, {args.schedule} schedule: "
               f"{len(model.schedule)} phases) in {out}", flush=True)
-        print(f"follow it with: tensorboard --logdir {_shell_quote(str(tb))}", flush=True)
+        print(f"follow it with: tensorboard --logdir {shlex.quote(str(tb))}", flush=True)
 
     progress = not args.no_progress and _progress_available()
     if not args.no_progress and not progress:
@@ -363,12 +340,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
     try:
         if not model.trainer.done:
             model.learn(
-                callback=None if progress else _iteration_printer(),
+                callback=None if progress else IterationPrinter(),
                 progress_bar=progress,
                 reset_num_timesteps=not args.resume,
             )
     except KeyboardInterrupt:
-        again = f"{PROG} train --out {_shell_quote(str(out))} --resume"
+        again = f"{PROG} train --out {shlex.quote(str(out))} --resume"
         print(f"{PROG}: interrupted; {checkpoints / 'interrupted.zip'} holds the last completed iteration. "
               f"Resume with: {again}", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -386,7 +363,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                               grid_points=args.report_grid, atlas_points=args.atlas_grid)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted while writing the report; the model is saved: "
-              f"{PROG} report {_shell_quote(str(model_file))}", file=sys.stderr)
+              f"{PROG} report {shlex.quote(str(model_file))}", file=sys.stderr)
         return EXIT_INTERRUPTED
     _print_report(report)
     return EXIT_OK

@@ -176,10 +176,7 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         with torch.inference_mode():
             while k < self.skill_steps:
                 o = torch.from_numpy(np.asarray(obs, dtype=np.float32)).unsqueeze(0)
-                # softmax then argmax, as in ``rollout``: identical actions, ties included
-                probs = torch.softmax(self.hierarchy.primitive_logits(o, stack.primitive_code(o)), dim=-1)
-                prim = probs.argmax(-1) if self.deterministic else torch.multinomial(probs, 1).squeeze(1)
-                stack.advance()
+                prim, _ = stack.act(o, self.deterministic)  # the same step as ``rollout``, ties included
                 obs, reward, terminated, truncated, info = self.env.step(int(prim[0]))
                 k += 1
                 total += discount * float(reward)

@@ -133,8 +133,8 @@ def test_level_latent_map_draws_the_grid_posteriors():
 
 
 @pytest.mark.skipif(
-    importlib.util.find_spec("moviepy") is None or importlib.util.find_spec("pygame") is None,
-    reason="needs moviepy and pygame",
+    importlib.util.find_spec("imageio_ffmpeg") is None or importlib.util.find_spec("pygame") is None,
+    reason="needs imageio-ffmpeg and pygame",
 )
 def test_skill_video_tiles_show_a_cart_each(tmp_path, monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
@@ -150,6 +150,16 @@ def test_skill_video_tiles_show_a_cart_each(tmp_path, monkeypatch):
     with Image.open(result.frame) as png:
         frame = np.asarray(png.convert("RGB"))
     assert (frame.shape[1], frame.shape[0]) == result.size
+    # The mp4 decodes to every frame at the reported size and fps, and its last frame is the PNG
+    # (up to H.264's loss): the video is written frame by frame, unscaled.
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(result.video))
+    meta = reader.__next__()
+    assert tuple(meta["size"]) == result.size and meta["fps"] == 25
+    decoded = [np.frombuffer(b, np.uint8).reshape(frame.shape) for b in reader]
+    assert len(decoded) == result.n_frames
+    assert np.abs(decoded[-1].astype(np.int16) - frame).mean() < 8
     # Four tiles in a 2 x 2 grid; each tile (below its label strip) shows the cart.
     width, height = result.size
     tile_w = (width - 3 * GAP) // 2

@@ -21,8 +21,8 @@ LEVELS = (1, 2, 3)
 
 needs_pictures = pytest.mark.skipif(importlib.util.find_spec("matplotlib") is None, reason="needs matplotlib")
 needs_video = pytest.mark.skipif(
-    importlib.util.find_spec("moviepy") is None or importlib.util.find_spec("pygame") is None,
-    reason="needs moviepy and pygame",
+    importlib.util.find_spec("imageio_ffmpeg") is None or importlib.util.find_spec("pygame") is None,
+    reason="needs imageio-ffmpeg and pygame",
 )
 
 
@@ -37,7 +37,7 @@ def _check_report(folder: pathlib.Path, env: str = "CartPole-mod") -> dict:
         entry = metrics[f"level_{level}"]
         assert set(LEVEL_KEYS) <= set(entry), entry
         assert 0.0 <= entry["success_rate"] <= 1.0
-        assert entry["n_skills"] == 16 and entry["max_length"] == (7, 70, 490)[level - 1]
+        assert entry["n_skills"] == 16 and entry["horizon"] == (7, 70, 490)[level - 1]
         assert entry["travel_range"] is not None
     report = (folder / "report.md").read_text()
     assert "| level |" in report

@@ -23,11 +23,12 @@ from sb3_hlsl.envs import (
     BatchCartPoleMod,
     BatchEnv,
     CartPoleModEnv,
+    EnvDescriptor,
     GymBatchEnv,
     cartpole_step,
     cartpole_terminated,
+    env_descriptor,
     make_batch_env,
-    network_obs_indices,
 )
 from sb3_hlsl.envs.testing import ToyEnv6x3
 
@@ -507,7 +508,7 @@ def test_toy_env_6x3_through_gym_batch_env_and_make_batch_env() -> None:
     for batch in (GymBatchEnv(ToyEnv6x3, 4, seed=3), make_batch_env(ToyEnv6x3, 4, seed=3)):
         assert isinstance(batch, GymBatchEnv) and isinstance(batch, BatchEnv)
         assert batch.observation_space.shape == (6,) and batch.action_space.n == 3
-        assert batch.network_obs_indices == (0, 1, 2, 3, 4, 5)
+        assert batch.hlsl_descriptor == EnvDescriptor((0, 1, 2, 3, 4, 5))
         obs = batch.reset()
         assert obs.shape == (4, 6) and obs.dtype == np.float32
         start = batch.get_state()
@@ -549,11 +550,35 @@ def test_make_batch_env_dispatch() -> None:
 
     slow = make_batch_env(gym.make("CartPole-v1"), 2, seed=0)
     assert isinstance(slow, GymBatchEnv) and isinstance(slow, BatchEnv)
-    assert slow.network_obs_indices == (0, 1, 2, 3)
+    assert slow.hlsl_descriptor == EnvDescriptor.generic(4)
     with pytest.raises(ValueError, match="no spec"):
         make_batch_env(ToyEnv6x3(), 2)
 
-    assert network_obs_indices(gym.make(TRAIN_ID)) == (1, 2, 3)
-    assert network_obs_indices(fast) == (1, 2, 3)
-    assert network_obs_indices(gym.make("CartPole-v1")) == (0, 1, 2, 3)
-    assert CartPoleModEnv.network_obs_indices == (1, 2, 3)
+    cartpole = EnvDescriptor((1, 2, 3), position_dim=0, angle_dim=2, angle_limit=math.pi / 4)
+    assert env_descriptor(gym.make(TRAIN_ID)) == cartpole  # through the TimeLimit/OrderEnforcing wrappers
+    assert env_descriptor(TRAIN_ID) == env_descriptor(fast) == fast.hlsl_descriptor == cartpole
+    assert env_descriptor("CartPole-mod-eval").angle_limit == pytest.approx(math.radians(50.0))
+    # An env that declares nothing gets the safe default: every dimension seen, no position, no angle.
+    generic = env_descriptor(gym.make("CartPole-v1"))
+    assert generic == EnvDescriptor((0, 1, 2, 3)) and generic.position_dim is None and generic.angle_dim is None
+
+
+def test_env_descriptor_bad_declarations_give_clear_errors() -> None:
+    with pytest.raises(ValueError, match="distinct non-negative"):
+        EnvDescriptor((0, 0, 1))
+    with pytest.raises(ValueError, match="position_dim must be None or a non-negative"):
+        EnvDescriptor((0, 1), position_dim=-1)
+    with pytest.raises(ValueError, match="angle_limit must be None or > 0"):
+        EnvDescriptor((0, 1), angle_dim=1, angle_limit=0.0)
+
+    class Declares(ToyEnv6x3):
+        hlsl_descriptor = EnvDescriptor((0, 1), position_dim=6)  # one past the last of 6 dimensions
+
+    with pytest.raises(ValueError, match=r"position_dim refers to observation dimension 6.*only 6"):
+        env_descriptor(Declares())
+
+    class WrongType(ToyEnv6x3):
+        hlsl_descriptor = (0, 1, 2)  # type: ignore[assignment]
+
+    with pytest.raises(TypeError, match=r"must be an sb3_hlsl\.envs\.EnvDescriptor"):
+        env_descriptor(WrongType())

@@ -35,7 +35,7 @@ def test_metrics_match_the_batch_computed_by_hand(level: int):
     batch = grid_rollout(model, level, BatchCartPoleMod(9, seed=0))  # same seed: the same rollouts
     lengths = batch.lengths.numpy()
     assert isinstance(metrics, SkillMetrics)
-    assert metrics.level == level and metrics.n_skills == 9 and metrics.max_length == horizon
+    assert metrics.level == level and metrics.n_skills == 9 and metrics.horizon == horizon
     assert np.all((lengths >= 1) & (lengths <= horizon))
     assert metrics.success_rate == pytest.approx(np.sum(lengths == horizon) / 9)
     assert metrics.median_length == pytest.approx(np.median(lengths))
@@ -67,21 +67,21 @@ def test_metrics_formulas_on_a_synthetic_batch():
         level=2,
         final_states=final,
     )
-    m = metrics_from_batch(batch, 2, t)
+    m = metrics_from_batch(batch, 2, t, position_dim=0)
     assert m.success_rate == 0.5 and m.median_length == 8.5 and m.mean_length == 7.5
     travel = np.array([2.0, 0.0, -3.0, -0.5])
     assert (m.travel_min, m.travel_max, m.travel_range) == (-3.0, 2.0, 5.0)
     assert m.travel_std == pytest.approx(travel.std())
     d = m.to_dict()
-    assert d["success_rate"] == 0.5 and d["travel_range"] == 5.0 and d["max_length"] == t
+    assert d["success_rate"] == 0.5 and d["travel_range"] == 5.0 and d["horizon"] == t
     assert all(isinstance(v, int | float) for v in d.values())
     # Without a position dimension there is nothing to travel: no travel keys, no final states needed.
     no_pos = metrics_from_batch(dataclasses.replace(batch, final_states=None), 2, t, position_dim=None)
     assert no_pos.travel_std is None and not any(k.startswith("travel") for k in no_pos.to_dict())
     with pytest.raises(ValueError, match="final_states"):
-        metrics_from_batch(dataclasses.replace(batch, final_states=None), 2, t)
+        metrics_from_batch(dataclasses.replace(batch, final_states=None), 2, t, position_dim=0)
     with pytest.raises(ValueError, match="horizon"):
-        metrics_from_batch(batch, 2, 5)
+        metrics_from_batch(batch, 2, 5, position_dim=0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         m.success_rate = 1.0  # type: ignore[misc]
 
@@ -122,13 +122,13 @@ def test_env_id_builds_a_seeded_batch_env():
 def test_default_grid_has_400_skills():
     model = tiny_hierarchy()
     metrics = skill_metrics(model, 2, "CartPole-mod")
-    assert metrics.n_skills == 400 and metrics.max_length == 12
+    assert metrics.n_skills == 400 and metrics.horizon == 12
 
 
 def test_level1_metrics_and_posteriors():
     model = tiny_hierarchy()
     metrics = skill_metrics(model, 1, BatchCartPoleMod(9, seed=0), GRID)
-    assert metrics.level == 1 and metrics.max_length == model.horizon(1) == 3
+    assert metrics.level == 1 and metrics.horizon == model.horizon(1) == 3
     assert 0.0 <= metrics.success_rate <= 1.0 and 1 <= metrics.median_length <= 3
     batch = grid_rollout(model, 1, BatchCartPoleMod(9, seed=0))
     mu, logvar = grid_posteriors(model, 1, batch)

@@ -191,10 +191,23 @@ def test_function_and_list_callbacks() -> None:
 
 @pytest.mark.filterwarnings("ignore::tqdm.TqdmExperimentalWarning")  # SB3 silences it outside pytest
 @pytest.mark.parametrize("budget", [None, 1])
-def test_progress_bar(budget: int | None) -> None:
+def test_progress_bar(budget: int | None, capsys: pytest.CaptureFixture[str]) -> None:
+    """The bar counts iterations of the schedule with no budget, primitive env steps with one.
+
+    Read from what the bar prints (rich's final render, "n/total" and the unit): with no budget the
+    one-iteration schedule is 1/1 iteration; with a budget of 1 step, training stops at the end of
+    the first iteration, so the bar shows every env step that iteration sampled out of 1.
+    """
     model = tiny_model(schedule=ONE_ITERATION_SCHEDULE if budget is None else "quick")
     model.learn(total_timesteps=budget, progress_bar=True)
     assert position(model)[:2] == (1, 0)
+    captured = capsys.readouterr()
+    bar = captured.out + captured.err
+    if budget is None:
+        assert re.search(r"(?<!\d)1/1(?!\d).*\biteration/s", bar, flags=re.DOTALL), bar
+    else:
+        assert model.num_timesteps > 1
+        assert re.search(rf"(?<!\d){model.num_timesteps}/1(?!\d).*\bstep/s", bar, flags=re.DOTALL), bar
 
 
 def test_verbose_prints_a_line_per_iteration(capsys: pytest.CaptureFixture[str]) -> None:

@@ -50,7 +50,7 @@ def test_layer_norm_lstm_cell_init_and_update():
         torch.testing.assert_close(block @ block.T, torch.eye(12), atol=1e-5, rtol=0)
     x, h, c = torch.randn(3, 5), torch.randn(3, 12), torch.randn(3, 12)
     h_new, c_new = cell(x, (h, c))
-    # Hand-written version of spec 2.1.
+    # Hand-written version of the cell in docs/algorithm.md, section 2 (the layer-norm LSTM).
     gates = (x @ cell.weight_ih.T + h @ cell.weight_hh.T).view(3, 4, 12)
     gates = (gates - gates.mean(-1, keepdim=True)) / torch.sqrt(gates.var(-1, unbiased=False, keepdim=True) + 1e-12)
     i, f, g, o = gates.sigmoid()[:, 0], (gates[:, 1] + 1).sigmoid(), gates[:, 2].tanh(), gates.sigmoid()[:, 3]
@@ -210,7 +210,8 @@ def test_other_env_shapes():
     torch.manual_seed(0)
     env = make_batch_env(ToyEnv6x3, 5, seed=0)
     assert env.observation_space.shape == (6,) and env.action_space.n == 3
-    model = SkillHierarchy(6, 3, env.network_obs_indices, HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=4))
+    indices = env.hlsl_descriptor.network_obs_indices
+    model = SkillHierarchy(6, 3, indices, HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=4))
     assert model.horizon(2) == 12 and model.horizon(3) == 36
     z = torch.randn(5, 2)
     batch, _ = rollout(model, 3, z, env)

@@ -317,7 +317,20 @@ _CONF_BY_RANK = np.array(
 
 
 def test_repulsion_ranks():
-    assert REPULSION_RANKS == {"high": (7, 9), "mid": (3, 6), "low": (0, 2)}
+    """The three sets flip the ascending-confidence ranks 7-9 / 3-6 / 0-2 (docs/algorithm.md, section 3.2).
+
+    So together they flip each of the 10 LEAST confident of 20 pairs exactly once and never one of
+    the 10 most confident; "high" is the most confident of them. The confidences are 20 distinct
+    values 0.02 apart (no ties within the 1e-3 band), shuffled so position and rank differ.
+    """
+    conf_by_rank = 0.5 + 0.02 * np.arange(20)
+    perm = np.random.default_rng(0).permutation(20)  # pair i has rank perm[i]
+    conf = conf_by_rank[perm][None, :]  # (1, 20)
+    flipped_ranks = {}
+    for name in ("low", "mid", "high"):
+        mask = confidence_band_mask(conf, *REPULSION_RANKS[name])[0]
+        flipped_ranks[name] = sorted(perm[mask].tolist())
+    assert flipped_ranks == {"low": [0, 1, 2], "mid": [3, 4, 5, 6], "high": [7, 8, 9]}
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,6 @@
-"""The samplers of spec 4.2 / 4.3 on CartPole-mod with small (untrained) hierarchies.
+"""The samplers of docs/algorithm.md, section 3.2, on CartPole-mod with small (untrained) hierarchies.
 
-Every test checks what the sampler produced against the spec, mostly by replaying or recording
+Every test checks what the sampler produced against those docs, mostly by replaying or recording
 the rollouts it ran: the primitive pair samplers (non-bootstrap and bootstrap), the repulsion
 labels and the level >= 2 trajectory sets with their start variants.
 """
@@ -91,10 +91,11 @@ def test_nonbootstrap_pairs_layout_and_labels(models, grid, n_sets):
 
 
 def test_nonbootstrap_pairs_replay_matches_spec(models, grid):
-    """Replay spec 4.2 step by step: 20 rounds of [5 steps z*, 5 steps filler], reset on a fall.
+    """Replay the non-bootstrap sampler (docs/algorithm.md, section 3.2) step by step.
 
-    A single-code filler pool makes the fillers known; the env seeds are the same, so the kept
-    states (positions 0, 10, ..., 190) must agree exactly.
+    20 rounds of [5 steps z*, 5 steps filler], reset on a fall. A single-code filler pool makes the
+    fillers known; the env seeds are the same, so the kept states (positions 0, 10, ..., 190) must
+    agree exactly.
     """
     hierarchy, _ = models
     skills, filler = grid[[0, 5, 10, 15]], grid[[6]]
@@ -365,8 +366,8 @@ VARIANTS = [FROM_RESET, StartVariant(2, None), StartVariant(2, 1), StartVariant(
 
 
 @pytest.mark.parametrize("level", [2, 3])
-@pytest.mark.parametrize("argmax_replace_prob", [0.0, 1.0])
-def test_sample_level_sets_layout_codes_and_starts(models, grid, monkeypatch, level, argmax_replace_prob):
+@pytest.mark.parametrize("replace_prob", [0.0, 1.0])
+def test_sample_level_sets_layout_codes_and_starts(models, grid, monkeypatch, level, replace_prob):
     new, old = models
     skills = grid[[1, 4, 7, 10, 13, 14]]
     n, n_rep = len(skills), 2
@@ -383,8 +384,8 @@ def test_sample_level_sets_layout_codes_and_starts(models, grid, monkeypatch, le
         torch.Generator().manual_seed(4),
         old=old,
         grid=grid,
-        argmax_replace_prob=argmax_replace_prob,
-        repulsion_prob=0.5,
+        replace_prob=replace_prob,
+        repulsion_replace_prob=0.5,
     )
     total = len(VARIANTS) * per * n
     horizon = new.horizon(level)
@@ -431,7 +432,7 @@ def test_sample_level_sets_layout_codes_and_starts(models, grid, monkeypatch, le
     set_index = batch.source.numpy() % per
     argmax_rows, rep_rows = set_index == 0, set_index != 0
     assert (decisions > 0).all()
-    if argmax_replace_prob == 0.0:
+    if replace_prob == 0.0:
         assert replaced[argmax_rows].sum() == 0
     else:
         np.testing.assert_array_equal(replaced[argmax_rows], decisions[argmax_rows])

@@ -297,7 +297,7 @@ def test_quick_three_level_run_hooks_and_frozen_levels():
         level, horizon = r.phase.level, trainer.hierarchy.horizon(r.phase.level)
         assert math.isfinite(r.train.loss) and math.isfinite(r.train.kl) and r.train.gradient_steps > 0
         assert all(math.isfinite(v) for v in r.scalars().values())
-        assert r.metrics.level == level and r.metrics.max_length == horizon and r.metrics.n_skills == 16
+        assert r.metrics.level == level and r.metrics.horizon == horizon and r.metrics.n_skills == 16
         assert r.grid_mu.shape == r.grid_logvar.shape == (16, 2) and np.isfinite(r.grid_mu).all()
         assert r.grid_lengths.shape == (16,) and r.grid_lengths.min() >= 1 and r.grid_lengths.max() <= horizon
     # only the trained level's parameters change in an iteration (level 3 leaves the shared g2 bottom alone)
@@ -329,8 +329,8 @@ def rich_run():
 
         return wrapper
 
-    def level_sets(hierarchy, level, skills, variants, n_rep, *args, old=None, argmax_replace_prob=0.0, **kwargs):
-        return hierarchy is trainer.hierarchy, level, len(skills), tuple(variants), n_rep, argmax_replace_prob, old
+    def level_sets(hierarchy, level, skills, variants, n_rep, *args, old=None, replace_prob=0.0, **kwargs):
+        return hierarchy is trainer.hierarchy, level, len(skills), tuple(variants), n_rep, replace_prob, old
 
     def boot(hierarchy, old, skills, n_sets, level, *args, **kwargs):
         return hierarchy is trainer.hierarchy, level, len(skills), n_sets, old
@@ -494,8 +494,8 @@ def test_four_level_run():
     assert trainer.done
     assert [r.phase.level for r in hooks.records] == [1, 2, 3, 4, 1, 2, 3]
     for r, before, after in zip(hooks.records, snaps[:-1], snaps[1:]):
-        assert r.metrics.max_length == trainer.hierarchy.horizon(r.phase.level) and r.n_selected <= 4
-        assert r.grid_lengths.shape == (4,) and r.grid_lengths.max() <= r.metrics.max_length
+        assert r.metrics.horizon == trainer.hierarchy.horizon(r.phase.level) and r.n_selected <= 4
+        assert r.grid_lengths.shape == (4,) and r.grid_lengths.max() <= r.metrics.horizon
         assert math.isfinite(r.train.loss)
         assert changed_levels(before, after) == {r.phase.level}
 
@@ -577,6 +577,12 @@ def nan_batch(level: int, hierarchy: SkillHierarchy, bad_rows: list[int]) -> Tra
 
 
 # the library formats the loss with float() on a tensor that requires grad (harmless UserWarning)
+_PAPER = TrainSettings()
+#: train_vae's keyword settings, the paper's values (their one home is TrainSettings)
+TRAIN_VAE_SETTINGS = {"batch_size": _PAPER.batch_size, "clip_value": _PAPER.grad_clip_value,
+                      "clip_norm": _PAPER.grad_clip_norm, "mask_padding": _PAPER.fix_mask_padding}
+
+
 @pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
 @pytest.mark.parametrize("level", [1, 2])
 def test_train_vae_non_finite_loss_keeps_parameters(level):
@@ -594,6 +600,7 @@ def test_train_vae_non_finite_loss_keeps_parameters(level):
             "const",
             optimizer,
             torch.Generator().manual_seed(0),
+            **TRAIN_VAE_SETTINGS,
             on_step=steps.append,
         )
     assert steps == [] and not optimizer.state  # no step was taken
@@ -609,6 +616,7 @@ def test_train_vae_non_finite_loss_keeps_parameters(level):
             "const",
             optimizer,
             torch.Generator().manual_seed(0),
+            **TRAIN_VAE_SETTINGS,
         )
     assert all(torch.isfinite(p).all() for p in hierarchy.parameters())
     assert changed_levels(snapshot(clean), snapshot(hierarchy)) <= {level}

@@ -261,10 +261,30 @@ def test_state_changed_behind_the_wrappers_back(steered_model) -> None:
         SkillWrapper(_SixObsTwoActions(), tiny_model(_SixObsTwoActions()), level=1).set_state(np.zeros(6))
 
 
-def test_stochastic_primitives_are_sampled(trained_model) -> None:
-    env = SkillWrapper(wide_cartpole(), trained_model, level=1, deterministic=False)
-    upright_reset(env)
-    env.step(np.zeros(2, np.float32))  # runs; sampled actions stay valid for the inner env
+def test_stochastic_primitives_are_sampled(steered_model) -> None:
+    """``deterministic=False`` draws each primitive action from the policy's softmax instead of its argmax.
+
+    The steered primitive's logits are (0, v) with v = 10 * theta at rest with z = 0 (see :func:`steer`),
+    so at theta = 0.1 the policy gives action 1 with probability sigmoid(1) = 0.731: the argmax always
+    picks 1, sampling picks it about 73% of the time. One-step skills from the same state make every
+    wrapper step one draw.
+    """
+    state = np.array([0.0, 0.0, 0.1, 0.0])
+    p_one = 1.0 / (1.0 + math.exp(-1.0))
+    torch.manual_seed(0)
+    chosen = {}
+    for deterministic in (True, False):
+        recorder = ActionRecorder(wide_cartpole())
+        env = SkillWrapper(recorder, steered_model, level=1, skill_steps=1, deterministic=deterministic)
+        env.reset(seed=0)
+        for _ in range(400):
+            env.set_state(state)
+            env.step(np.zeros(2, np.float32))
+        chosen[deterministic] = np.array(recorder.actions)
+    assert set(chosen[True].tolist()) == {1}
+    assert set(chosen[False].tolist()) == {0, 1}  # sampled actions are valid actions of the inner env
+    # 400 Bernoulli(0.731) draws: standard deviation 0.022, so 0.08 is a 3.6-sigma band
+    assert abs(chosen[False].mean() - p_one) < 0.08, chosen[False].mean()
 
 
 def test_untrained_model_works() -> None:
@@ -396,18 +416,65 @@ def test_other_bad_arguments(trained_model, tmp_path) -> None:
     assert math.isclose(DEFAULT_LATENT_SCALE, 2.3263478740408408)
 
 
-def test_evaluate_task_reads_the_inner_monitor_and_needs_it(tmp_path) -> None:
-    """Task returns come from the Monitor inside the SkillWrapper, in primitive steps."""
+class SucceedsOnEvenSeeds(gym.Wrapper):
+    """``info["is_success"]``: False until the episode's last step, then whether its reset seed was even."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.even_seed = False
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        self.even_seed = seed is not None and seed % 2 == 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "is_success": self.even_seed and (terminated or truncated)}
+
+
+class ZeroSkill:
+    """The skill a = 0 for every observation of the batch, with SB3's ``predict`` signature."""
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        assert isinstance(observation, np.ndarray) and observation.ndim == 2  # a batch of Box observations
+        return np.zeros((len(observation), 2), dtype=np.float32), state
+
+
+def test_evaluate_task_reads_the_inner_monitor_and_needs_it() -> None:
+    """Task returns come from the Monitor inside the SkillWrapper, in primitive steps; episode k uses seed + k."""
     from sb3_hlsl.evaluation.downstream import evaluate_task
 
-    class Constant:
-        def predict(self, obs, deterministic=True):
-            return np.zeros(2, dtype=np.float32), None
-
     model = tiny_model()
-    env = SkillWrapper(Monitor(gym.make("CartPole-mod")), model, level=2)
-    returns, successes = evaluate_task(Constant(), env, n_episodes=2, seed=0)
-    # CartPole-mod pays 1 per primitive step: the return is the episode length in primitive steps.
-    assert len(returns) == 2 and all(r >= 1 for r in returns) and successes == [False, False]
+
+    def make_env() -> SkillWrapper:
+        return SkillWrapper(Monitor(SucceedsOnEvenSeeds(gym.make("CartPole-mod"))), model, level=2)
+
+    returns, successes = evaluate_task(ZeroSkill(), make_env(), n_episodes=4, seed=3)
+    # The same episodes by hand: reset episode k with seed 3 + k, step the zero skill until the end.
+    env = make_env()
+    expected_returns, expected_lengths = [], []
+    for k in range(4):
+        env.reset(seed=3 + k)
+        total, steps, done = 0.0, 0, False
+        while not done:
+            _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
+            total += float(reward)
+            steps += info["skill_steps"]
+            done = terminated or truncated
+        expected_returns.append(total)
+        expected_lengths.append(steps)
+    assert returns == pytest.approx(expected_returns, abs=1e-5)
+    # CartPole-mod pays 1 per primitive step: the return is the episode length in primitive steps,
+    # not in skills (a level-2 skill runs up to 49 of them).
+    assert returns == pytest.approx(expected_lengths) and max(expected_lengths) > 1
+    assert len(set(expected_lengths)) > 1  # the seeds give different episodes, so the order is checked
+    assert successes == [False, True, False, True]  # seeds 3, 4, 5, 6: the last step's is_success
+    assert evaluate_task(ZeroSkill(), make_env(), n_episodes=0, seed=0) == ([], [])
     with pytest.raises(ValueError, match="needs a Monitor inside"):
-        evaluate_task(Constant(), SkillWrapper(gym.make("CartPole-mod"), model, level=2), n_episodes=1, seed=0)
+        evaluate_task(ZeroSkill(), SkillWrapper(gym.make("CartPole-mod"), model, level=2), n_episodes=1, seed=0)

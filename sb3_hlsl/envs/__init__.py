@@ -3,8 +3,8 @@
 Importing this module registers two Gymnasium ids (guarded, so re-imports do not warn):
 
 - ``"CartPole-mod"``: the HLSL training env (45-degree angle limit, |x| <= 1000, 1000-step limit);
-- ``"CartPole-mod-eval"``: the evaluation / video variant of spec 1.2 (50 degrees, |x| <= 100,
-  2400-step limit, zoomed-out rendering for the wide track).
+- ``"CartPole-mod-eval"``: the evaluation / video variant (docs/algorithm.md, section 0.2): 50 degrees,
+  |x| <= 100, 2400-step limit, zoomed-out rendering for the wide track.
 
 ``gym.make("sb3_hlsl:CartPole-mod")`` works in a fresh process: the ``module:`` prefix imports
 ``sb3_hlsl``, which imports this module.
@@ -16,8 +16,8 @@ import math
 
 import gymnasium as gym
 
-from sb3_hlsl.envs.base import BatchEnv
-from sb3_hlsl.envs.batch import GymBatchEnv, make_batch_env, network_obs_indices
+from sb3_hlsl.envs.base import BatchEnv, BatchEnvFactory
+from sb3_hlsl.envs.batch import GymBatchEnv, make_batch_env
 from sb3_hlsl.envs.cartpole_mod import (
     BatchCartPoleMod,
     CartPoleModEnv,
@@ -25,6 +25,7 @@ from sb3_hlsl.envs.cartpole_mod import (
     cartpole_terminated,
     cartpole_update,
 )
+from sb3_hlsl.envs.descriptor import EnvDescriptor, env_descriptor
 
 __all__ = [
     "CARTPOLE_MOD_EVAL_ID",
@@ -32,20 +33,22 @@ __all__ = [
     "CARTPOLE_MOD_ID",
     "BatchCartPoleMod",
     "BatchEnv",
+    "BatchEnvFactory",
     "CartPoleModEnv",
+    "EnvDescriptor",
     "GymBatchEnv",
     "cartpole_step",
     "cartpole_terminated",
     "cartpole_update",
+    "env_descriptor",
     "make_batch_env",
-    "network_obs_indices",
 ]
 
 CARTPOLE_MOD_ID = "CartPole-mod"
 CARTPOLE_MOD_EVAL_ID = "CartPole-mod-eval"
 
-#: spec 1.2: 50-degree angle limit, +-100 track; rendering shows 200 m of track with the cart drawn at
-#: 24/100 size and the pole 10x longer, so the cart stays recognisable at that zoom.
+#: docs/algorithm.md, section 0.2: 50-degree angle limit, +-100 track; rendering shows 200 m of track
+#: with the cart drawn at 24/100 size and the pole 10x longer, so the cart stays recognisable at that zoom.
 CARTPOLE_MOD_EVAL_KWARGS = {
     "theta_threshold_radians": math.radians(50.0),
     "x_threshold": 100.0,

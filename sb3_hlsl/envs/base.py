@@ -20,10 +20,15 @@ Conventions (shapes use B = ``num_envs``, D = observation size, S = state size):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from gymnasium import spaces
+
+from sb3_hlsl.envs.descriptor import EnvDescriptor
+
+__all__ = ["BatchEnv", "BatchEnvFactory"]
 
 
 @runtime_checkable
@@ -36,8 +41,9 @@ class BatchEnv(Protocol):
     observation_space: spaces.Box
     #: the action space of ONE copy (a ``Discrete``)
     action_space: spaces.Discrete
-    #: which observation dimensions the networks see (e.g. ``(1, 2, 3)`` for CartPole-mod: x is dropped)
-    network_obs_indices: tuple[int, ...]
+    @property
+    def hlsl_descriptor(self) -> EnvDescriptor:
+        """What HLSL knows about the env: which dimensions the networks see, position, angle."""
 
     def seed(self, seed: int | None) -> None:
         """Re-seed the generator used for resets."""
@@ -59,3 +65,10 @@ class BatchEnv(Protocol):
 
     def observe(self) -> np.ndarray:
         """The current observations of every copy ``(B, D)`` without stepping."""
+
+    def close(self) -> None:
+        """Release what the copies hold (windows, files); the batch is not used afterwards."""
+
+
+#: ``factory(n)`` -> a ``BatchEnv`` of ``n`` copies: how the samplers get env batches of the size they need
+BatchEnvFactory = Callable[[int], BatchEnv]

@@ -19,10 +19,9 @@ from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv
+from sb3_hlsl.envs.descriptor import EnvDescriptor, EnvFactory, env_descriptor
 
-__all__ = ["GymBatchEnv", "make_batch_env", "network_obs_indices"]
-
-EnvFactory = Callable[[], gym.Env]
+__all__ = ["GymBatchEnv", "make_batch_env"]
 
 
 def _check_spaces(env: gym.Env) -> tuple[spaces.Discrete, spaces.Box]:
@@ -39,25 +38,6 @@ def _check_spaces(env: gym.Env) -> tuple[spaces.Discrete, spaces.Box]:
             f"(action_space={act!r})"
         )
     return act, obs
-
-
-def network_obs_indices(env: Any) -> tuple[int, ...]:
-    """The observation dimensions HLSL's networks see for ``env`` (a Gymnasium env or a ``BatchEnv``).
-
-    Taken from a ``network_obs_indices`` attribute on the env, or on ``env.unwrapped`` (CartPole-mod
-    declares ``(1, 2, 3)``: the cart position is dropped), else all dimensions.
-    """
-    for candidate in (env, getattr(env, "unwrapped", None)):
-        if candidate is None:
-            continue
-        # Gymnasium 1.x wrappers do not forward attributes, hence the explicit look at ``unwrapped``.
-        idx = getattr(candidate, "network_obs_indices", None)
-        if idx is not None:
-            return tuple(int(i) for i in idx)
-    obs_space = env.observation_space
-    if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
-        raise TypeError(f"network_obs_indices needs a 1-D Box observation space, got {obs_space!r}")
-    return tuple(range(obs_space.shape[0]))
 
 
 def _wrapper_chain(env: gym.Env) -> list[gym.Env]:
@@ -91,11 +71,10 @@ class GymBatchEnv:
     wrappers (``TimeLimit`` counter, ``OrderEnforcing``) start a new episode, then writes the state
     into the unwrapped env; wrappers that transform observations are therefore not supported there.
 
-    Args:
-        env_fn: a registered env id, or a zero-argument callable returning a new env instance.
-        num_envs: number of copies B.
-        seed: seed for the per-copy reset seeds (see :meth:`seed`).
-        **make_kwargs: passed to ``gym.make`` when ``env_fn`` is an id.
+    :param env_fn: a registered env id, or a zero-argument callable returning a new env instance.
+    :param num_envs: number of copies B.
+    :param seed: seed for the per-copy reset seeds (see :meth:`seed`).
+    :param make_kwargs: passed to ``gym.make`` when ``env_fn`` is an id.
     """
 
     def __init__(
@@ -130,7 +109,7 @@ class GymBatchEnv:
         self.num_envs = int(num_envs)
         self.action_space: spaces.Discrete = act
         self.observation_space: spaces.Box = obs
-        self.network_obs_indices: tuple[int, ...] = network_obs_indices(first)
+        self.hlsl_descriptor: EnvDescriptor = env_descriptor(first)
         self._n_actions = int(act.n)
         self._action_start = int(act.start)
         self._obs = np.zeros((self.num_envs, obs.shape[0]), dtype=np.float32)

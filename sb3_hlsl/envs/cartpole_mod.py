@@ -3,7 +3,7 @@
 The physics are the classic Barto/Sutton cart-pole (the same constants and explicit-Euler update as
 Gymnasium's ``CartPoleEnv`` with ``kinematics_integrator="euler"``); only the episode ends differ:
 the pole may lean to 45 degrees and the track is effectively unbounded (|x| <= 1000), so skills can
-move the cart far in either direction. See spec section 1.
+move the cart far in either direction. See docs/algorithm.md, section 0.
 
 Both :class:`CartPoleModEnv` (one copy, for users, SB3 and videos) and :class:`BatchCartPoleMod` (B
 copies in one array, for the samplers, which take ~10^8 steps per training run) call the one dynamics
@@ -19,6 +19,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import logger, spaces
 from gymnasium.error import DependencyNotInstalled
+
+from sb3_hlsl.envs.descriptor import EnvDescriptor
 
 __all__ = [
     "BatchCartPoleMod",
@@ -39,12 +41,20 @@ POLEMASS_LENGTH = MASSPOLE * LENGTH
 FORCE_MAG = 10.0
 TAU = 0.02  # seconds between state updates
 
-#: the observation dimensions the HLSL networks see: everything but the cart position (spec 1.3)
+#: the observation dimensions the HLSL networks see: everything but the cart position
+#: (docs/algorithm.md, sections 0.1 and 2)
 NETWORK_OBS_INDICES: tuple[int, ...] = (1, 2, 3)
 #: state / observation size: (x, x_dot, theta, theta_dot)
 STATE_DIM = 4
 #: reset distribution: every component i.i.d. uniform in [-RESET_BOUND, RESET_BOUND]
 RESET_BOUND = 0.05
+
+
+def cartpole_descriptor(theta_threshold_radians: float) -> EnvDescriptor:
+    """CartPole-mod's facts for HLSL: x (dim 0) is hidden from the networks and measures travel."""
+    return EnvDescriptor(
+        network_obs_indices=NETWORK_OBS_INDICES, position_dim=0, angle_dim=2, angle_limit=float(theta_threshold_radians)
+    )
 
 
 def cartpole_update(
@@ -76,15 +86,12 @@ def cartpole_update(
 def cartpole_step(state: np.ndarray, action: np.ndarray | int, out: np.ndarray | None = None) -> np.ndarray:
     """One cart-pole step (:func:`cartpole_update`) for an array of copies.
 
-    Args:
-        state: ``(..., 4)`` float64 array of ``(x, x_dot, theta, theta_dot)``.
-        action: integer array broadcastable to ``state.shape[:-1]``; 1 pushes right (+10 N),
-            0 pushes left (-10 N). It is NOT validated here (callers validate once per batch, so the
-            hot path stays cheap); any value other than 0/1 gives a force of ``20*a - 10``.
-        out: optional ``(..., 4)`` float64 array for the result (may be ``state`` itself).
-
-    Returns:
-        The new state, ``(..., 4)`` float64.
+    :param state: ``(..., 4)`` float64 array of ``(x, x_dot, theta, theta_dot)``.
+    :param action: integer array broadcastable to ``state.shape[:-1]``; 1 pushes right (+10 N),
+        0 pushes left (-10 N). It is NOT validated here (callers validate once per batch, so the
+        hot path stays cheap); any value other than 0/1 gives a force of ``20*a - 10``.
+    :param out: optional ``(..., 4)`` float64 array for the result (may be ``state`` itself).
+    :returns: The new state, ``(..., 4)`` float64.
     """
     # 20*a - 10 is exactly +10.0 for a=1 and -10.0 for a=0.
     force = np.multiply(action, 2.0 * FORCE_MAG) - FORCE_MAG
@@ -135,20 +142,21 @@ class CartPoleModEnv(gym.Env[np.ndarray, np.int64]):
     motion. ``world_width`` is the visible width of the track in metres (zoom), ``cart_scale`` and
     ``pole_scale`` scale the drawn cart and pole, which the wide-track evaluation variant uses.
 
-    Args:
-        theta_threshold_radians: angle limit (pi/4 = 45 degrees).
-        x_threshold: cart position limit.
-        render_mode: ``None``, ``"human"`` or ``"rgb_array"``.
-        world_width: metres of track shown across the frame.
-        cart_scale: size factor of the drawn cart (1 = Gymnasium's 50x30 pixels).
-        pole_scale: length factor of the drawn pole relative to its true length at this zoom.
-        follow_cart: centre the view on the cart (True) or keep it on x = 0 like Gymnasium (False).
+    :param theta_threshold_radians: angle limit (pi/4 = 45 degrees).
+    :param x_threshold: cart position limit.
+    :param render_mode: ``None``, ``"human"`` or ``"rgb_array"``.
+    :param world_width: metres of track shown across the frame.
+    :param cart_scale: size factor of the drawn cart (1 = Gymnasium's 50x30 pixels).
+    :param pole_scale: length factor of the drawn pole relative to its true length at this zoom.
+    :param follow_cart: centre the view on the cart (True) or keep it on x = 0 like Gymnasium (False).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}  # noqa: RUF012
 
-    #: observation dims the HLSL networks see (x dropped, spec 1.3)
-    network_obs_indices: tuple[int, ...] = NETWORK_OBS_INDICES
+    @property
+    def hlsl_descriptor(self) -> EnvDescriptor:
+        """The networks see (x_dot, theta, theta_dot); x is the travel, theta the pole angle."""
+        return cartpole_descriptor(self.theta_threshold_radians)
 
     #: frame size, as Gymnasium's CartPole
     screen_width: int = 600
@@ -434,15 +442,17 @@ class BatchCartPoleMod:
     - resets draw from one ``np.random.Generator``; with ``num_envs=1`` and the same seed the reset
       states equal those of ``CartPoleModEnv.reset(seed=...)``.
 
-    Args:
-        num_envs: number of copies B.
-        theta_threshold_radians: angle limit, as in :class:`CartPoleModEnv`.
-        x_threshold: position limit, as in :class:`CartPoleModEnv`.
-        seed: seed of the reset generator.
-        max_episode_steps: optional per-copy step limit (see above).
+    :param num_envs: number of copies B.
+    :param theta_threshold_radians: angle limit, as in :class:`CartPoleModEnv`.
+    :param x_threshold: position limit, as in :class:`CartPoleModEnv`.
+    :param seed: seed of the reset generator.
+    :param max_episode_steps: optional per-copy step limit (see above).
     """
 
-    network_obs_indices: tuple[int, ...] = NETWORK_OBS_INDICES
+    @property
+    def hlsl_descriptor(self) -> EnvDescriptor:
+        """The same facts as :attr:`CartPoleModEnv.hlsl_descriptor`."""
+        return cartpole_descriptor(self.theta_threshold_radians)
 
     def __init__(
         self,
@@ -636,6 +646,9 @@ class BatchCartPoleMod:
     def observe(self) -> np.ndarray:
         """``(B, 4)`` float32 observations; copies never reset read as zeros."""
         return self._state.astype(np.float32)
+
+    def close(self) -> None:
+        """Nothing to release (one NumPy array); part of the ``BatchEnv`` interface."""
 
     @property
     def ended(self) -> np.ndarray:

@@ -13,6 +13,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_hlsl.envs.descriptor import EnvDescriptor
+
 __all__ = ["ToyEnv6x3"]
 
 
@@ -25,16 +27,16 @@ class ToyEnv6x3(gym.Env[np.ndarray, np.int64]):
     ``[-0.1, 0.1]^6``. Terminates when any ``|s_i| > limit``; reward is 1 per step.
     All dimensions are visible to the networks (no ``x`` to drop).
 
-    Args:
-        limit: termination bound on every coordinate.
-        render_mode: unused (accepted so ``gym.make(..., render_mode=...)`` works).
+    :param limit: termination bound on every coordinate.
+    :param render_mode: unused (accepted so ``gym.make(..., render_mode=...)`` works).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012  (Gymnasium's convention)
 
     obs_dim = 6
     n_actions = 3
-    network_obs_indices: tuple[int, ...] = tuple(range(6))
+    #: every dimension seen; no position and no pole angle (travel metrics and the atlas's angle are skipped)
+    hlsl_descriptor = EnvDescriptor(network_obs_indices=tuple(range(6)))
 
     _DIRECTIONS = np.array(
         [

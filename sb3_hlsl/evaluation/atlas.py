@@ -37,12 +37,13 @@ from gymnasium.error import DependencyNotInstalled
 
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.batch import make_batch_env
+from sb3_hlsl.envs.descriptor import EnvDescriptor
 from sb3_hlsl.evaluation.latent_map import latent_map_image
-from sb3_hlsl.evaluation.metrics import grid_posteriors
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.training.diagnostics import grid_posteriors
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -80,8 +81,9 @@ class AtlasData:
     :param level: the level the skills belong to.
     :param skills: (N, D) skill codes, in :func:`atlas_grid` order.
     :param layout: (rows, cols) of the panel grid; ``rows * cols == N``.
-    :param x: (N, T) cart position per step (valid up to ``lengths``).
-    :param theta: (N, T) pole angle per step (radians).
+    :param x: (N, T) cart position per step (valid up to ``lengths``), or None for an env without
+        a position (no travel curve is drawn).
+    :param theta: (N, T) pole angle per step (radians), or None for an env without one.
     :param lengths: (N,) steps each rollout lasted before it terminated (``horizon`` = survived).
     :param horizon: the level's horizon (``hierarchy.horizon(level)``).
     :param angle_limit: the env's angle limit in radians (normalises theta); None: by the largest |theta|.
@@ -90,8 +92,8 @@ class AtlasData:
     level: int
     skills: np.ndarray
     layout: tuple[int, int]
-    x: np.ndarray
-    theta: np.ndarray
+    x: np.ndarray | None
+    theta: np.ndarray | None
     lengths: np.ndarray
     horizon: int
     angle_limit: float | None = None
@@ -101,10 +103,11 @@ class AtlasData:
         rows, cols = self.layout
         if rows * cols != n:
             raise ValueError(f"layout {self.layout} has {rows * cols} panels for {n} skills")
-        if self.x.shape != self.theta.shape or self.x.shape[0] != n or self.lengths.shape != (n,):
-            raise ValueError(
-                f"x {self.x.shape}, theta {self.theta.shape} and lengths {self.lengths.shape} do not fit {n} skills"
-            )
+        curves = [c for c in (self.x, self.theta) if c is not None]
+        if any(c.shape != curves[0].shape or c.shape[0] != n for c in curves) or self.lengths.shape != (n,):
+            shapes = {"x": None if self.x is None else self.x.shape, "theta": None if self.theta is None else
+                      self.theta.shape, "lengths": self.lengths.shape}
+            raise ValueError(f"{shapes} do not fit {n} skills")
         if self.horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {self.horizon}")
 
@@ -179,20 +182,25 @@ def skill_atlas_figure(data: AtlasData, title: str = "", panel_inches: float = 1
     """
     Figure, FigureCanvasAgg, mcolors, ScalarMappable = _matplotlib()
     rows, cols = data.layout
-    n, t_max = data.x.shape
+    n = data.skills.shape[0]
+    shaped = data.x if data.x is not None else data.theta
+    t_max = int(data.horizon) if shaped is None else shaped.shape[1]
     latent_dim = data.skills.shape[1]
     lengths = np.asarray(data.lengths, dtype=np.int64)
     valid = np.arange(t_max)[None, :] < lengths[:, None]  # (N, T)
 
     # Displacement from the start: reset positions differ by up to 0.1 m, which would hide short skills' travel.
-    x = np.asarray(data.x, dtype=np.float64)
-    x = x - x[:, :1]
-    theta = np.asarray(data.theta, dtype=np.float64)
-    x_abs = np.abs(np.where(valid, x, 0.0))
-    x_scale = max(float(x_abs.max()) if x_abs.size else 0.0, 1e-3)
-    if data.angle_limit is not None:
+    x = None if data.x is None else np.asarray(data.x, dtype=np.float64)
+    x_scale = 1.0
+    if x is not None:
+        x = x - x[:, :1]
+        x_abs = np.abs(np.where(valid, x, 0.0))
+        x_scale = max(float(x_abs.max()) if x_abs.size else 0.0, 1e-3)
+    theta = None if data.theta is None else np.asarray(data.theta, dtype=np.float64)
+    theta_scale = 1.0
+    if theta is not None and data.angle_limit is not None:
         theta_scale = float(data.angle_limit)
-    else:
+    elif theta is not None:
         theta_scale = max(float(np.abs(np.where(valid, theta, 0.0)).max()) if theta.size else 0.0, 1e-6)
 
     width = cols * panel_inches + 1.0
@@ -210,11 +218,14 @@ def skill_atlas_figure(data: AtlasData, title: str = "", panel_inches: float = 1
         ax.set_label(PANEL_LABEL)
         length = int(lengths[i])
         ax.set_facecolor(survival_colour(length, horizon))
-        if length > 0:
+        if length > 0 and x is not None:
             ax.plot(steps[:length], x[i, :length] / x_scale, color=_X_COLOUR, linewidth=1.0)
+        if length > 0 and theta is not None:
             ax.plot(steps[:length], theta[i, :length] / theta_scale, color=_THETA_COLOUR, linewidth=1.0)
-        travel = float(x[i, length - 1] - x[i, 0]) if length > 0 else 0.0
-        note = f"dx {travel:+.3g} m" + ("" if length >= horizon else f"  fell@{length}")
+        note = "" if length >= horizon else f"fell@{length}"
+        if x is not None:
+            travel = float(x[i, length - 1] - x[i, 0]) if length > 0 else 0.0
+            note = f"dx {travel:+.3g} m  {note}".rstrip()
         ax.text(0.03, 0.04, note, transform=ax.transAxes, fontsize=5.5, color="0.15")
         ax.set_title(_format_z(data.skills[i]), fontsize=6.5, pad=2)
         ax.axhline(0.0, color="0.6", linewidth=0.4, zorder=0)
@@ -225,12 +236,12 @@ def skill_atlas_figure(data: AtlasData, title: str = "", panel_inches: float = 1
     ax0.set_yticks([-1, 0, 1])
 
     head = title or f"level {data.level}: {n} skills from reset (argmax, horizon {horizon} steps)"
-    fig.suptitle(
-        f"{head}\n"
-        f"blue: cart travel x(t) - x(0) (±1 = ±{x_scale:.3g} m)   "
-        f"orange: pole angle (±1 = ±{math.degrees(theta_scale):.0f}°)",
-        fontsize=9,
-    )
+    legend = []
+    if x is not None:
+        legend.append(f"blue: cart travel x(t) - x(0) (±1 = ±{x_scale:.3g} m)")
+    if theta is not None:
+        legend.append(f"orange: pole angle (±1 = ±{math.degrees(theta_scale):.0f}°)")
+    fig.suptitle(f"{head}\n" + ("   ".join(legend) or "the env declares no position or angle to draw"), fontsize=9)
     fig.text(0.5, 0.62 / height, "z[0] →   (panel x axis: step, 0 .. horizon " f"{horizon})",
              ha="center", fontsize=7)
     if latent_dim >= 2:
@@ -266,34 +277,20 @@ def _batch_env(env: BatchEnv | gym.Env | str, n: int, seed: int) -> tuple[BatchE
     return make_batch_env(env, n, seed), True
 
 
-def _angle_limit(env: BatchEnv | gym.Env | str) -> float | None:
-    """The env's pole-angle limit (CartPole-mod family), or None if it has none."""
-    if isinstance(env, str):
-        probe = gym.make(env)
-        try:
-            return _angle_limit(probe)
-        finally:
-            probe.close()
-    base = env.unwrapped if isinstance(env, gym.Env) else env
-    limit = getattr(base, "theta_threshold_radians", None)
-    return None if limit is None else float(limit)
-
-
 def atlas_rollouts(
     hierarchy: SkillHierarchy,
     level: int,
     env: BatchEnv | gym.Env | str,
     points_per_dim: int = DEFAULT_ATLAS_POINTS,
     seed: int = 0,
-    position_dim: int = 0,
-    angle_dim: int = 2,
+    descriptor: EnvDescriptor | None = None,
 ) -> AtlasData:
     """Run one argmax rollout from reset per atlas skill and collect what the atlas draws.
 
     :param env: an env id / Gymnasium env (a batch of copies is built, seeded with ``seed``) or a
         ``BatchEnv`` with one copy per atlas skill.
-    :param position_dim: observation dimension of the cart position (CartPole: 0).
-    :param angle_dim: observation dimension of the pole angle (CartPole: 2).
+    :param descriptor: where position and angle live; None: the env's own ``hlsl_descriptor``
+        (an env that declares none gets no curves, only survival colours).
     """
     hierarchy.config.check_level(level)
     skills, layout = atlas_grid(points_per_dim, hierarchy.latent_dim)
@@ -302,23 +299,20 @@ def atlas_rollouts(
         if batch_env.num_envs != skills.shape[0]:
             raise ValueError(f"the batch env has {batch_env.num_envs} copies but the atlas {skills.shape[0]} skills")
         batch, _ = rollout(hierarchy, level, torch.from_numpy(skills), batch_env)
+        facts = batch_env.hlsl_descriptor if descriptor is None else descriptor
     finally:
-        close = getattr(batch_env, "close", None)
-        if owned and callable(close):
-            close()
+        if owned:
+            batch_env.close()
     obs = batch.observations.numpy()
-    limit = getattr(batch_env, "theta_threshold_radians", None)
-    if limit is None and isinstance(env, gym.Env | str):
-        limit = _angle_limit(env)
     return AtlasData(
         level=level,
         skills=skills,
         layout=layout,
-        x=obs[..., position_dim].astype(np.float64),
-        theta=obs[..., angle_dim].astype(np.float64),
+        x=None if facts.position_dim is None else obs[..., facts.position_dim].astype(np.float64),
+        theta=None if facts.angle_dim is None else obs[..., facts.angle_dim].astype(np.float64),
         lengths=batch.lengths.numpy().astype(np.int64),
         horizon=hierarchy.horizon(level),
-        angle_limit=limit,
+        angle_limit=facts.angle_limit,
     )
 
 

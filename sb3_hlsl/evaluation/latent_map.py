@@ -1,4 +1,4 @@
-"""The diagnostics plot of spec 5: each grid skill's posterior as an ellipse in latent space.
+"""The latent map (docs/algorithm.md, section 6): each grid skill's posterior as an ellipse in latent space.
 
 For every grid skill the trainer encodes its argmax trajectory and draws the posterior
 N(mu, diag(sigma^2)) as an ellipse (centre ``mu``, half-axes ``sigma``) in ``[-4, 4]^2``, coloured by
@@ -46,7 +46,7 @@ def latent_map_image(
     mu: np.ndarray,
     logvar: np.ndarray,
     lengths: np.ndarray,
-    max_length: int,
+    horizon: int,
     title: str = "",
     size: int = 480,
 ) -> np.ndarray:
@@ -55,8 +55,8 @@ def latent_map_image(
     :param mu: (N, D) posterior means (D >= 1; only the first two dimensions are drawn; a 1-d latent is
         drawn on the x axis at y = 0 with a thin fixed height).
     :param logvar: (N, D) posterior log-variances; half-axes are ``sigma = exp(logvar / 2)``.
-    :param lengths: (N,) trajectory lengths, mapped to colour on ``[0, max_length]``.
-    :param max_length: the level's horizon (top of the colour bar).
+    :param lengths: (N,) trajectory lengths, mapped to colour on ``[0, horizon]``.
+    :param horizon: the level's horizon (top of the colour bar).
     :param title: figure title (e.g. level and iteration).
     :param size: width and height of the image in pixels.
     :returns: (size, size, 3) uint8 RGB image.
@@ -68,8 +68,8 @@ def latent_map_image(
         raise ValueError(f"mu and logvar must both have shape (N, D >= 1), got {mu.shape} and {logvar.shape}")
     if lengths.shape[0] != mu.shape[0]:
         raise ValueError(f"{lengths.shape[0]} lengths for {mu.shape[0]} posteriors")
-    if max_length < 1:
-        raise ValueError(f"max_length must be >= 1, got {max_length}")
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
     if size < 64:
         raise ValueError(f"size must be >= 64 pixels, got {size}")
     Figure, FigureCanvasAgg, PatchCollection, Normalize, Ellipse, ScalarMappable = _matplotlib()
@@ -89,7 +89,7 @@ def latent_map_image(
     fig = Figure(figsize=(size / dpi, size / dpi), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    norm = Normalize(vmin=0.0, vmax=float(max_length))
+    norm = Normalize(vmin=0.0, vmax=float(horizon))
     ellipses = [
         Ellipse((float(c[0]), float(c[1])), width=2 * float(h[0]), height=2 * float(h[1]))
         for c, h in zip(centres, half_axes)

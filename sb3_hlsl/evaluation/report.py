@@ -21,12 +21,12 @@ import pathlib
 from dataclasses import dataclass, field
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium.error import DependencyNotInstalled
 
 from sb3_hlsl.envs.batch import make_batch_env
+from sb3_hlsl.envs.descriptor import EnvDescriptor, env_descriptor
 from sb3_hlsl.evaluation.atlas import (
     DEFAULT_ATLAS_POINTS,
     atlas_rollouts,
@@ -34,11 +34,11 @@ from sb3_hlsl.evaluation.atlas import (
     save_png,
     skill_atlas_image,
 )
-from sb3_hlsl.evaluation.metrics import DEFAULT_GRID_POINTS, SkillMetrics, metrics_from_batch
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.training.diagnostics import DEFAULT_GRID_POINTS, SkillMetrics, skill_metrics
 
 __all__ = [
     "LEVEL_KEYS",
@@ -46,7 +46,6 @@ __all__ = [
     "evaluate_level",
     "markdown_report",
     "metrics_table",
-    "position_dim",
     "write_report",
 ]
 
@@ -60,7 +59,7 @@ LEVEL_KEYS = (
     "travel_min",
     "travel_max",
     "n_skills",
-    "max_length",
+    "horizon",
 )
 _HEADERS = {
     "success_rate": "success",
@@ -71,7 +70,7 @@ _HEADERS = {
     "travel_min": "travel min",
     "travel_max": "travel max",
     "n_skills": "skills",
-    "max_length": "horizon",
+    "horizon": "horizon",
 }
 
 
@@ -93,38 +92,27 @@ class Report:
     notes: list[str] = field(default_factory=list)
 
 
-def position_dim(env_id: str) -> int | None:
-    """Observation dimension of the cart position (0 for the CartPole family), or None for envs without one.
-
-    The travel metrics only mean something where observation 0 is a position: the CartPole-mod envs
-    (the HLSL networks never see it, so travel differences are behaviour, not input).
-    """
-    probe = gym.make(env_id)
-    try:
-        return 0 if hasattr(probe.unwrapped, "x_threshold") else None
-    finally:
-        probe.close()
-
-
 def evaluate_level(
     hierarchy: SkillHierarchy,
     level: int,
     env_id: str,
     grid_points: int = DEFAULT_GRID_POINTS,
     seed: int = 0,
-    x_dim: int | None = 0,
+    descriptor: EnvDescriptor | None = None,
 ) -> tuple[SkillMetrics, TrajectoryBatch]:
-    """One argmax rollout per grid skill of ``level`` from reset: the metrics and the rollouts (for the latent map)."""
+    """One argmax rollout per grid skill of ``level`` from reset: the metrics and the rollouts (for the latent map).
+
+    :param descriptor: where the env's position lives (travel metrics); None: the env's own.
+    """
     hierarchy.config.check_level(level)
     skills = latent_grid(grid_points, hierarchy.latent_dim)
     batch_env = make_batch_env(env_id, skills.shape[0], seed)
     try:
         batch, _ = rollout(hierarchy, level, torch.from_numpy(skills), batch_env)
+        metrics = skill_metrics(hierarchy, level, batch_env, skills, rollout_batch=batch, descriptor=descriptor)
     finally:
-        close = getattr(batch_env, "close", None)
-        if callable(close):
-            close()
-    return metrics_from_batch(batch, level, hierarchy.horizon(level), x_dim), batch
+        batch_env.close()
+    return metrics, batch
 
 
 def _cell(value: Any, key: str = "") -> str:
@@ -222,7 +210,7 @@ def write_report(
         raise ValueError(f"grid sizes must be >= 1, got grid_points={grid_points}, atlas_points={atlas_points}")
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    x_dim = position_dim(env_id)
+    descriptor = env_descriptor(env_id)
     metrics: dict[str, Any] = {
         "model": None if model_path is None else str(model_path),
         "env": env_id,
@@ -236,14 +224,14 @@ def write_report(
     notes: list[str] = []
     draw = images
     for level in range(1, hierarchy.n_levels + 1):
-        result, batch = evaluate_level(hierarchy, level, env_id, grid_points, seed, x_dim)
+        result, batch = evaluate_level(hierarchy, level, env_id, grid_points, seed, descriptor)
         values = result.to_dict()
         metrics[f"level_{level}"] = {key: values.get(key) for key in LEVEL_KEYS}
         if not draw:
             continue
         try:
             files: dict[str, pathlib.Path] = {}
-            atlas = atlas_rollouts(hierarchy, level, env_id, atlas_points, seed, position_dim=x_dim or 0)
+            atlas = atlas_rollouts(hierarchy, level, env_id, atlas_points, seed, descriptor)
             files["atlas"] = save_png(skill_atlas_image(atlas), out / f"atlas_level{level}.png")
             latent = level_latent_map(
                 hierarchy, level, batch,

@@ -12,8 +12,10 @@ The renderer keeps the camera on the cart, and the evaluation env draws a small 
 view, so each tile is the central band of the frame around the cart (track, cart, pole, tick
 labels) at full resolution instead of a shrunken full frame, where the cart would be a few pixels.
 
-Frames are streamed to ffmpeg through moviepy's writer (a 490-step level-3 video of 25 tiles would
-be over a gigabyte held in memory as a clip). moviepy and Pillow are optional extras, imported lazily.
+Frames are streamed to ffmpeg one at a time through imageio-ffmpeg's ``write_frames`` (a 490-step
+level-3 video of 25 tiles would be over a gigabyte held in memory as a clip). imageio-ffmpeg ships
+its own ffmpeg binary, so no system ffmpeg is needed, and unlike moviepy it has no 1.x / 2.x API
+split to pin. imageio-ffmpeg and Pillow are optional extras, imported lazily.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import math
 import os
 import pathlib
+from collections.abc import Generator
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,13 +69,47 @@ class VideoResult:
     lengths: np.ndarray
 
 
-def _writer_class() -> Any:
-    """moviepy's streaming ffmpeg writer, or a clear error naming the extra to install."""
+def _require_writer() -> Any:
+    """The ``imageio_ffmpeg`` module, or a clear error naming the extra to install.
+
+    Checked before the rollout and the rendering, so a missing extra fails at once, not after them.
+    """
     try:
-        from moviepy.video.io.ffmpeg_writer import FFMPEG_VideoWriter
+        import imageio_ffmpeg
     except ImportError as err:
-        raise DependencyNotInstalled(f"writing skill videos needs moviepy; {_INSTALL_HINT}") from err
-    return FFMPEG_VideoWriter
+        raise DependencyNotInstalled(f"writing skill videos needs imageio-ffmpeg; {_INSTALL_HINT}") from err
+    return imageio_ffmpeg
+
+
+def _open_writer(
+    imageio_ffmpeg: Any, path: pathlib.Path, size: tuple[int, int], fps: int
+) -> Generator[None, np.ndarray | None, None]:
+    """A started ffmpeg writer: ``send`` it (height, width, 3) uint8 RGB frames, then ``close`` it.
+
+    H.264 in yuv420p with ffmpeg's default quality (crf 23) and the "fast" preset, the settings the
+    videos were always written with. ``macro_block_size=2``: the frames already have even sides (all
+    yuv420p needs); imageio-ffmpeg's default of 16 would rescale them, so the video would no longer
+    have the size :class:`VideoResult` reports.
+
+    :param imageio_ffmpeg: the module, from :func:`_require_writer`.
+    :param path: the mp4 to write.
+    :param size: (width, height) of the frames, both even.
+    :param fps: frames per second.
+    """
+    writer = imageio_ffmpeg.write_frames(
+        str(path),
+        size,
+        fps=fps,
+        codec="libx264",
+        pix_fmt_in="rgb24",
+        pix_fmt_out="yuv420p",
+        quality=None,
+        macro_block_size=2,
+        ffmpeg_log_level="error",
+        output_params=["-preset", "fast"],
+    )
+    writer.send(None)  # run the generator up to its first ``yield``: ffmpeg is started
+    return writer
 
 
 def _pil() -> tuple[Any, Any, Any]:
@@ -138,7 +175,7 @@ def skill_video(
     limit = gym.spec(env_id).max_episode_steps
     if limit is not None and steps > limit:
         raise ValueError(f"steps must be <= {limit}, the time limit of {env_id}; got {steps}")
-    writer_class = _writer_class()
+    imageio_ffmpeg = _require_writer()
     image_mod, draw_mod, font_mod = _pil()
 
     skills, layout = atlas_grid(points_per_dim, hierarchy.latent_dim)
@@ -199,7 +236,7 @@ def skill_video(
         frame_file = pathlib.Path(frame_path) if frame_path is not None else video.with_name(video.stem + "_frame.png")
         tiles: list[np.ndarray | None] = [None] * n
         canvas = np.full((height, width, 3), 255, dtype=np.uint8)
-        writer = writer_class(str(video), (width, height), fps, codec="libx264", preset="fast", logfile=None)
+        writer = _open_writer(imageio_ffmpeg, video, (width, height), fps)
         try:
             for t in range(steps + 1):
                 for i in range(n):
@@ -230,8 +267,8 @@ def skill_video(
                     x_now = float(states[i, t, 0])
                     draw.text((x0 + 4, y0 + 18), f"{status}   x = {x_now:+.2f} m",
                               fill=(170, 20, 20) if down else (60, 60, 60), font=small)
-                frame_rgb = np.asarray(image)
-                writer.write_frame(frame_rgb)
+                frame_rgb = np.ascontiguousarray(np.asarray(image))
+                writer.send(frame_rgb)
         finally:
             writer.close()
         save_png(frame_rgb, frame_file)

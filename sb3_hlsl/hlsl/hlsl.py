@@ -13,7 +13,10 @@ training state is consistent, so every callback (checkpoints included) sees a re
 from __future__ import annotations
 
 import copy
+import dataclasses
+import difflib
 import functools
+import inspect
 import io
 import os
 import pathlib
@@ -30,51 +33,30 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
-from stable_baselines3.common.logger import HParam, Image
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.logger import HParam
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_hlsl.envs.batch import network_obs_indices
 from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
+from sb3_hlsl.envs.descriptor import env_descriptor
+from sb3_hlsl.hlsl.callbacks import HLSLProgressBar, SB3Hooks
 from sb3_hlsl.hlsl.policies import HLSLPolicy, SkillState
 from sb3_hlsl.model.config import HierarchyConfig
-from sb3_hlsl.training.schedule import Phase, as_schedule, build_schedule, quick_schedule
+from sb3_hlsl.training.schedule import QUICK_SETTINGS, Phase, resolve_schedule
 from sb3_hlsl.training.settings import TrainSettings
-from sb3_hlsl.training.trainer import HLSLTrainer, IterationRecord, TrainerHooks
+from sb3_hlsl.training.trainer import HLSLTrainer, IterationRecord
 from sb3_hlsl.training.vae import NonFiniteLossError
 
 SelfHLSL = TypeVar("SelfHLSL", bound="HLSL")
 
-#: settings of the "quick" schedule: a 5 x 5 grid and small data sets (under a minute on CartPole-mod)
-QUICK_SETTINGS = {"grid_points_per_dim": 5, "primitive_random_sequences": 40, "bootstrap_buffer": 200}
-_HIERARCHY_FIELDS = tuple(HierarchyConfig.__dataclass_fields__)
-_SETTINGS_FIELDS = tuple(TrainSettings.__dataclass_fields__)
+#: the flat keyword arguments of HLSL: every field of HierarchyConfig and of TrainSettings, by name
+HIERARCHY_FIELDS = tuple(f.name for f in dataclasses.fields(HierarchyConfig))
+SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(TrainSettings))
 
 
 class TrainingDivergedError(RuntimeError):
     """The loss became NaN/inf. The model was rolled back to its last good safe point."""
-
-
-class HLSLProgressBar(ProgressBarCallback):
-    """SB3's progress bar, advanced to the env steps sampled (or the iterations run, with no budget)."""
-
-    def _on_training_start(self) -> None:
-        model: HLSL = self.model  # type: ignore[assignment]
-        if model._budget is None:
-            total, self._unit = model._iterations_left(), "iteration"
-        else:
-            total, self._unit = max(model._budget - model.num_timesteps, 1), "step"
-        self._start = model._iterations_done() if self._unit == "iteration" else model.num_timesteps
-        from tqdm.rich import tqdm
-
-        self.pbar = tqdm(total=total, unit=self._unit)
-
-    def _on_step(self) -> bool:
-        model: HLSL = self.model  # type: ignore[assignment]
-        now = model._iterations_done() if self._unit == "iteration" else model.num_timesteps
-        self.pbar.update(max(now - self._start - self.pbar.n, 0))
-        return True
 
 
 class HLSL(BaseAlgorithm):
@@ -82,59 +64,38 @@ class HLSL(BaseAlgorithm):
 
     Trains, with no reward, one recurrent VAE per level whose decoder is a skill policy
     pi_L(a | z, s); a level-L skill picks a level-(L-1) skill every ``chunk_length**(L-1)`` steps.
-    Defaults are the paper's / reference implementation's values (spec sections 2-4).
+    Every default is the paper's / reference implementation's value (docs/algorithm.md).
+
+    The hyper-parameters have one home each: the architecture in
+    :class:`~sb3_hlsl.model.config.HierarchyConfig`, the algorithm in
+    :class:`~sb3_hlsl.training.settings.TrainSettings`. Pass them as objects
+    (``HLSL(env, hierarchy=HierarchyConfig(n_levels=2), settings=TrainSettings(batch_size=16))``)
+    or flat, by field name, as SB3 and rl-zoo3 pass hyper-parameters
+    (``HLSL(env, n_levels=2, batch_size=16)``); the fields are listed below.
 
     :param env: the environment (id, ``gym.Env`` or a VecEnv of one env); Discrete actions, flat
-        Box observations. Its ``network_obs_indices`` attribute (if any) says which observation
-        dimensions the networks see (CartPole-mod drops the cart position).
+        Box observations. Its ``hlsl_descriptor`` (:class:`~sb3_hlsl.envs.EnvDescriptor`, if it
+        declares one) says which observation dimensions the networks see (CartPole-mod hides the
+        cart position) and where position and pole angle live for the metrics and pictures.
     :param policy: "MlpPolicy" (the only policy; ``HLSL("MlpPolicy", env)`` is also accepted).
-    :param n_levels: number of latent levels (paper: 3).
-    :param latent_dim: size of every latent code (paper: 2).
-    :param encoder_hidden: hidden size of the layer-norm Bi-LSTM encoders (paper: 12).
-    :param decoder_hidden: width of the decoder MLPs (paper: 50).
-    :param decoder_layers: ReLU layers of the decoder MLPs (paper: 3).
-    :param primitive_pairs: (state, action) pairs per primitive training sample (paper: 20).
-    :param chunk_length: sub-skill period factor: z1 held 7 steps, z2 49 (paper: 7).
-    :param n_chunks: sub-skills per top-level skill: level-2 skills last 70 steps, level 3 490 (paper: 10).
-    :param code_scale: higher decoders output codes as ``code_scale * tanh`` (reference: 2.5).
+    :param hierarchy: the architecture; None: the paper's, with the flat fields given.
+    :param settings: the algorithm's hyper-parameters; None: the paper's (the quick schedule's
+        small grid and data sets with ``schedule="quick"``), with the flat fields given.
     :param schedule: "default" (the reference's 19 phases for 3 levels, or the same shape for
         ``n_levels``), "quick" (every level, one short iteration per phase, a 5 x 5 grid: smoke
         tests and demos), or a list of :class:`~sb3_hlsl.training.schedule.Phase` (or dicts).
-    :param n_cycles: full cycles per new top level in the "default" schedule (reference: 4).
-    :param n_level2_cycles: primitive/level-2 cycles before level 3 in "default" (reference: 2).
-    :param learning_rate: Adam learning rate (reference: 5e-3).
-    :param batch_size: VAE minibatch size (reference: 8).
-    :param grid_points_per_dim: percentile grid points per latent dimension (reference: 20 -> 400 skills).
-    :param n_selected: skills selected per iteration (reference: the grid size).
-    :param grad_clip_value: element-wise gradient clamp (reference: 100).
-    :param grad_clip_norm: global gradient norm clip after the clamp (reference: 500).
-    :param primitive_random_sequences: random-action sequences of the first primitive data (240).
-    :param primitive_rounds: [skill, filler] rounds of the non-bootstrap primitive sampler (20).
-    :param primitive_block: steps per block in that sampler (5).
-    :param bootstrap_buffer: old-model steps per skill in the bootstrap primitive sampler (600).
-    :param bootstrap_level2_share: share of skills bootstrapped on level 2 rather than the top (0.4).
-    :param repulsion_prob: chance that a repulsion rollout replaces a sub-skill by N(0, I) (0.5).
-    :param logistic_epochs_primitive: epochs on the four primitive sets while annealing (5).
-    :param bootstrap_initial_epochs: epochs on the first bootstrapped primitive data (5).
-    :param logistic_epochs_level: epochs of annealed level >= 2 iterations (8).
-    :param argmax_percentile: length percentile of from-reset argmax rollouts kept (50).
-    :param warm_percentile: length percentile kept for warm-up start variants, capped by the above (80).
-    :param length_floor_ratio: selection length floor min(median, ratio * horizon) (5/7: 50 of 70, 350 of 490).
-    :param selection_warmup_top_steps: old-model warm-up before bootstrapped selection rollouts (3 periods).
-    :param warmup_top_steps: warm-up lengths of the bootstrap-level start variants (4 and 7 periods).
-    :param fix_mask_padding: reference bug a fixed: padded positions masked out of the loss.
-    :param fix_cap_edge_flips: reference bug b fixed: bootstrap edge flips capped at the edge slots.
-    :param fix_full_grid_draws: reference bug d fixed: warm-up codes drawn over the full grid.
-    :param fix_random_bootstrap_split: reference bug e fixed: random level-2 bootstrap split.
-    :param skip_discarded_sampling: reference waste g fixed: no sampling of data that is thrown away.
+    :param n_cycles: full cycles per new top level of the "default" schedule (None: the reference's).
+    :param n_level2_cycles: primitive/level-2 cycles before level 3 in "default" (None: the reference's).
     :param checkpoint_dir: folder for a checkpoint after every phase (``phase_XX_levelL.zip`` and
         ``latest.zip``), for the last good model on divergence and for an interrupted run. None:
         no per-phase checkpoints (an interrupt then saves ``hlsl_interrupted.zip`` in the cwd).
     :param log_gradient_steps: also write per-gradient-step scalars to TensorBoard (x = gradient step).
     :param tensorboard_log: TensorBoard log folder.
+    :param policy_kwargs: extra keyword arguments of the policy.
     :param verbose: 0 silent, 1 a line per iteration (and SB3's stdout logger), 2 debug.
-    :param seed: seeds the run once (numpy, torch, env copies).
+    :param seed: seeds the run once (numpy, torch, env copies, ``predict``'s prior draws).
     :param device: torch device ("cpu" is right: the work is small sequential steps).
+    :param kwargs: the flat form: any field of ``HierarchyConfig`` or ``TrainSettings`` by name.
     """
 
     policy_aliases: ClassVar[dict[str, type[HLSLPolicy]]] = {"MlpPolicy": HLSLPolicy}  # type: ignore[assignment]
@@ -144,43 +105,11 @@ class HLSL(BaseAlgorithm):
         self,
         env: GymEnv | str | None,
         policy: str | type[HLSLPolicy] = "MlpPolicy",
-        n_levels: int = 3,
-        latent_dim: int = 2,
-        encoder_hidden: int = 12,
-        decoder_hidden: int = 50,
-        decoder_layers: int = 3,
-        primitive_pairs: int = 20,
-        chunk_length: int = 7,
-        n_chunks: int = 10,
-        code_scale: float = 2.5,
+        hierarchy: HierarchyConfig | None = None,
+        settings: TrainSettings | None = None,
         schedule: str | Sequence[Phase | dict[str, Any]] = "default",
-        n_cycles: int = 4,
-        n_level2_cycles: int = 2,
-        learning_rate: float = 5e-3,
-        batch_size: int = 8,
-        grid_points_per_dim: int | None = None,
-        n_selected: int | None = None,
-        grad_clip_value: float = 100.0,
-        grad_clip_norm: float = 500.0,
-        primitive_random_sequences: int | None = None,
-        primitive_rounds: int = 20,
-        primitive_block: int = 5,
-        bootstrap_buffer: int | None = None,
-        bootstrap_level2_share: float = 0.4,
-        repulsion_prob: float = 0.5,
-        logistic_epochs_primitive: int = 5,
-        bootstrap_initial_epochs: int = 5,
-        logistic_epochs_level: int = 8,
-        argmax_percentile: float = 50.0,
-        warm_percentile: float = 80.0,
-        length_floor_ratio: float = 5.0 / 7.0,
-        selection_warmup_top_steps: int = 3,
-        warmup_top_steps: tuple[int, ...] = (4, 7),
-        fix_mask_padding: bool = True,
-        fix_cap_edge_flips: bool = True,
-        fix_full_grid_draws: bool = True,
-        fix_random_bootstrap_split: bool = True,
-        skip_discarded_sampling: bool = True,
+        n_cycles: int | None = None,
+        n_level2_cycles: int | None = None,
         checkpoint_dir: str | os.PathLike | None = None,
         log_gradient_steps: bool = True,
         tensorboard_log: str | None = None,
@@ -189,6 +118,7 @@ class HLSL(BaseAlgorithm):
         seed: int | None = None,
         device: torch.device | str = "cpu",
         _init_setup_model: bool = True,
+        **kwargs: Any,
     ) -> None:
         if isinstance(env, str) and env in self.policy_aliases and not (
             isinstance(policy, str) and policy in self.policy_aliases
@@ -204,24 +134,18 @@ class HLSL(BaseAlgorithm):
             )
         _check_env_spaces(env)
         quick = isinstance(schedule, str) and schedule == "quick"
-        args = locals()
-        self.hierarchy_kwargs = {name: args[name] for name in _HIERARCHY_FIELDS}
-        HierarchyConfig(**self.hierarchy_kwargs)  # validate early, with its messages
-        self.settings_kwargs: dict[str, Any] = {name: args[name] for name in _SETTINGS_FIELDS}
-        for name, paper_value in (("grid_points_per_dim", 20), ("primitive_random_sequences", 240),
-                                  ("bootstrap_buffer", 600)):
-            if self.settings_kwargs[name] is None:
-                self.settings_kwargs[name] = QUICK_SETTINGS[name] if quick else paper_value
-        self.settings_kwargs["warmup_top_steps"] = tuple(warmup_top_steps)
-        TrainSettings(**self.settings_kwargs)
-        self.schedule = resolve_schedule(schedule, n_levels, n_cycles, n_level2_cycles)
+        hierarchy_config, train_settings = resolve_configs(hierarchy, settings, kwargs, quick)
+        # Saved in the zip as plain dicts (JSON, readable without this package); the objects are
+        # rebuilt from them in _setup_model, also after a load.
+        self.hierarchy_kwargs: dict[str, Any] = hierarchy_config.to_dict()
+        self.settings_kwargs: dict[str, Any] = train_settings.to_dict()
+        self.schedule = resolve_schedule(schedule, hierarchy_config.n_levels, n_cycles, n_level2_cycles)
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
-        self._budget: int | None = None
         super().__init__(
             policy=policy,  # type: ignore[arg-type]
             env=env,  # type: ignore[arg-type]
-            learning_rate=learning_rate,
+            learning_rate=train_settings.learning_rate,
             policy_kwargs=policy_kwargs,
             tensorboard_log=tensorboard_log,
             verbose=verbose,
@@ -234,6 +158,29 @@ class HLSL(BaseAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
+    @property
+    def num_timesteps(self) -> int:  # type: ignore[override]
+        """Primitive env steps sampled in the current schedule run: the trainer's count, the one source."""
+        trainer = self.__dict__.get("trainer")
+        return 0 if trainer is None else trainer.env_steps
+
+    @num_timesteps.setter
+    def num_timesteps(self, value: int) -> None:
+        # SB3 assigns it (0 in __init__, and in _setup_learn when a run restarts, after trainer.restart()).
+        trainer = self.__dict__.get("trainer")
+        if trainer is not None:
+            trainer.env_steps = int(value)
+
+    @property
+    def hierarchy_config(self) -> HierarchyConfig:
+        """The architecture this model was built with."""
+        return self.policy.hierarchy.config
+
+    @property
+    def train_settings(self) -> TrainSettings:
+        """The algorithm's hyper-parameters this model trains with."""
+        return self.trainer.settings
+
     # ------------------------------------------------------------------ SB3 plumbing
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -244,6 +191,7 @@ class HLSL(BaseAlgorithm):
             self.observation_space, self.action_space, self.lr_schedule, **policy_kwargs
         )
         self.policy = self.policy.to(self.device)
+        self.policy.seed_prior(self.seed)
         settings = TrainSettings(**self.settings_kwargs)
         self.settings_kwargs = settings.to_dict()  # canonical types (a loaded zip gives lists for tuples)
         self.trainer = HLSLTrainer(self.policy.hierarchy, self._env_template(), self.schedule, settings, seed=self.seed)
@@ -256,11 +204,9 @@ class HLSL(BaseAlgorithm):
         if env is None:
             indices = None
         elif isinstance(env, DummyVecEnv):
-            indices = network_obs_indices(env.envs[0])
+            indices = env_descriptor(env.envs[0]).network_obs_indices
         else:
-            probe = gym.make(self._env_template())  # type: ignore[arg-type]
-            indices = network_obs_indices(probe)
-            probe.close()
+            indices = env_descriptor(self._env_template()).network_obs_indices
         self.obs_indices = indices
         return indices
 
@@ -285,13 +231,12 @@ class HLSL(BaseAlgorithm):
         return ["policy", "trainer"], []
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_safe_state", "_budget"]
+        return [*super()._excluded_save_params(), "_safe_state"]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         _check_env_spaces(env)
         super().set_env(env, force_reset)
-        self.trainer.env_template = self._env_template()
-        self.trainer._envs.clear()
+        self.trainer.set_env(self._env_template())
 
     # ------------------------------------------------------------------ learn
     def learn(  # type: ignore[override]
@@ -320,44 +265,29 @@ class HLSL(BaseAlgorithm):
             self.trainer.restart()
         elif self.trainer.done:
             warnings.warn("the schedule has already run to its end; nothing to continue", stacklevel=2)
-        self.num_timesteps = self.trainer.env_steps
-        budget = None if total_timesteps is None else int(total_timesteps)
-        sb3_total = budget if budget is not None else max(self.trainer.env_steps, 1)
-        total, callback = self._setup_learn(sb3_total, callback, reset_num_timesteps, tb_log_name, False)
-        if not reset_num_timesteps:
-            self.num_timesteps = self.trainer.env_steps
-        self._budget = None if budget is None else self.num_timesteps + budget
+        budget_end = None if total_timesteps is None else self.num_timesteps + int(total_timesteps)
+        sb3_total = int(total_timesteps) if total_timesteps is not None else max(self.num_timesteps, 1)
+        _, callback = self._setup_learn(sb3_total, callback, reset_num_timesteps, tb_log_name, False)
         if progress_bar:
-            bar = HLSLProgressBar()
-            callback = CallbackList([callback, bar])
+            callback = CallbackList([callback, HLSLProgressBar(budget_end)])
             callback.init_callback(self)
         callback.on_training_start(locals(), globals())
-        hooks = _SB3Hooks(self, callback, log_interval)
         self._log_hparams()
         self._snapshot()
         try:
-            while not self.trainer.done and (self._budget is None or self.num_timesteps < self._budget):
-                callback.on_rollout_start()
-                try:
-                    self.trainer.run_iteration(hooks)
-                except NonFiniteLossError as exc:
-                    path = self._restore_snapshot_and_save("last_good")
-                    raise TrainingDivergedError(
-                        f"{exc}. The model was rolled back to the last completed iteration"
-                        + (f" and saved to {path}" if path else "")
-                        + "; try a lower learning_rate or another seed."
-                    ) from exc
-                callback.on_rollout_end()
-                self._snapshot()
-                if hooks.stop:
-                    break
+            self.trainer.run(SB3Hooks(self, callback, log_interval, budget_end))
+        except NonFiniteLossError as exc:
+            path = self._restore_snapshot_and_save("last_good")
+            raise TrainingDivergedError(
+                f"{exc}. The model was rolled back to the last completed iteration"
+                + (f" and saved to {path}" if path else "")
+                + "; try a lower learning_rate or another seed."
+            ) from exc
         except KeyboardInterrupt:
             path = self._restore_snapshot_and_save("interrupted")
             print(f"\nHLSL: interrupted; the last completed iteration was saved to {path}. "
                   "Resume with HLSL.load(path, env=...).learn(reset_num_timesteps=False).", file=sys.stderr)
             raise
-        finally:
-            self._budget = None
         callback.on_training_end()
         return self
 
@@ -367,7 +297,6 @@ class HLSL(BaseAlgorithm):
         self._safe_state = {
             "policy": copy.deepcopy(self.policy.state_dict()),
             "trainer": copy.deepcopy(self.trainer.state_dict()),
-            "num_timesteps": self.num_timesteps,
         }
 
     def _restore_snapshot_and_save(self, name: str) -> str | None:
@@ -375,7 +304,6 @@ class HLSL(BaseAlgorithm):
         if state is not None:
             self.policy.load_state_dict(state["policy"])
             self.trainer.load_state_dict(state["trainer"])
-            self.num_timesteps = state["num_timesteps"]
         folder = self.checkpoint_dir or (os.getcwd() if name == "interrupted" else None)
         if folder is None:
             return None
@@ -389,13 +317,6 @@ class HLSL(BaseAlgorithm):
         name = f"phase_{record.phase_index:02d}_level{record.phase.level}.zip"
         self.save(os.path.join(self.checkpoint_dir, name))
         self.save(os.path.join(self.checkpoint_dir, "latest.zip"))
-
-    def _iterations_done(self) -> int:
-        t = self.trainer
-        return sum(p.iterations for p in t.schedule[: t.phase_index]) + t.iteration
-
-    def _iterations_left(self) -> int:
-        return sum(p.iterations for p in self.trainer.schedule) - self._iterations_done()
 
     # ------------------------------------------------------------------ logging
     def _log_hparams(self) -> None:
@@ -481,93 +402,56 @@ class HLSL(BaseAlgorithm):
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
 
-class _SB3Hooks(TrainerHooks):
-    """Turns the engine's reports into SB3 logger records, callback calls and checkpoints."""
+def resolve_configs(
+    hierarchy: HierarchyConfig | None,
+    settings: TrainSettings | None,
+    flat: dict[str, Any],
+    quick: bool = False,
+) -> tuple[HierarchyConfig, TrainSettings]:
+    """The two config objects from the object form, the flat form (field names) or neither.
 
-    def __init__(self, model: HLSL, callback: BaseCallback, log_interval: int) -> None:
-        self.model = model
-        self.callback = callback
-        self.log_interval = max(int(log_interval), 1)
-        self.stop = False
-        self.iterations = 0
-        self.writer = None
-        if model.log_gradient_steps:
-            from stable_baselines3.common.logger import TensorBoardOutputFormat
-
-            for fmt in model.logger.output_formats:
-                if isinstance(fmt, TensorBoardOutputFormat):
-                    self.writer = fmt.writer
-
-    def on_env_steps(self, total_env_steps: int) -> None:
-        self.model.num_timesteps = total_env_steps
-
-    def on_gradient_step(self, level: int, scalars: dict[str, float]) -> None:
-        self.model._n_updates += 1
-        for key, value in scalars.items():
-            self.model.logger.record_mean(f"train/level_{level}/{key}", value)
-        if self.writer is not None:
-            step = self.model.trainer.gradient_steps
-            for key in ("elbo", "reconstruction", "kl", "beta", "grad_norm"):
-                self.writer.add_scalar(f"gradient_step/level_{level}/{key}", scalars[key], step)
-
-    def on_iteration_end(self, record: IterationRecord) -> None:
-        model, logger = self.model, self.model.logger
-        level = record.phase.level
-        model.num_timesteps = record.env_steps
-        logger.record("train/level", level)
-        logger.record("train/phase", record.phase_index)
-        logger.record("train/iteration", record.iteration)
-        logger.record("train/n_updates", model._n_updates, exclude="tensorboard")
-        for key, value in record.kept.items():
-            logger.record(f"data/level_{level}/{key}", value)
-        logger.record(f"data/level_{level}/n_selected", record.n_selected)
-        logger.record(f"data/level_{level}/epochs", record.epochs)
-        for key, value in record.metrics.to_dict().items():
-            if key != "level":
-                logger.record(f"metrics/level_{level}/{key}", value)
-        logger.record("time/sampling_seconds", record.sampling_seconds)
-        logger.record("time/training_seconds", record.training_seconds)
-        try:
-            from sb3_hlsl.evaluation.latent_map import latent_map_image
-
-            image = latent_map_image(
-                record.grid_mu, record.grid_logvar, record.grid_lengths, record.metrics.max_length,
-                title=f"level {level}, phase {record.phase_index}, iteration {record.iteration}",
+    Each field's default lives in its dataclass only; ``quick`` starts the settings from the quick
+    schedule's :data:`~sb3_hlsl.training.schedule.QUICK_SETTINGS` instead. One config given both
+    ways is ambiguous, so that is an error rather than a silent merge.
+    """
+    unknown = sorted(set(flat) - set(HIERARCHY_FIELDS) - set(SETTINGS_FIELDS))
+    if unknown:
+        hints = []
+        for name in unknown:
+            close = difflib.get_close_matches(name, HIERARCHY_FIELDS + SETTINGS_FIELDS, n=1)
+            hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        raise TypeError(
+            f"HLSL got unknown keyword argument(s) {', '.join(hints)}; the flat keywords are the fields of "
+            "HierarchyConfig and TrainSettings (see help(HLSL))"
+        )
+    flat_hierarchy = {k: v for k, v in flat.items() if k in HIERARCHY_FIELDS}
+    flat_settings = {k: v for k, v in flat.items() if k in SETTINGS_FIELDS}
+    for obj, cls, given in ((hierarchy, HierarchyConfig, flat_hierarchy), (settings, TrainSettings, flat_settings)):
+        if obj is not None and not isinstance(obj, cls):
+            raise TypeError(f"expected a {cls.__name__} object, got {type(obj).__name__}")
+        if obj is not None and given:
+            raise TypeError(
+                f"{cls.__name__} given twice: as an object and as keyword(s) {sorted(given)}; pass one form "
+                f"(e.g. dataclasses.replace(obj, {next(iter(given))}=...))"
             )
-            logger.record(f"latent_grid/level_{level}", Image(image, "HWC"), exclude=("stdout", "log", "json", "csv"))
-        except gym.error.DependencyNotInstalled:
-            pass
-        if model.verbose >= 1:
-            print(
-                f"HLSL level {level} phase {record.phase_index:2d} iteration {record.iteration} | "
-                f"loss {record.train.loss:9.3f} kl {record.train.kl:7.3f} beta {record.train.beta:.3f} | "
-                f"median length {record.metrics.median_length:6.1f}/{record.metrics.max_length} | "
-                f"{record.sampling_seconds + record.training_seconds:6.1f}s",
-                flush=True,
-            )
-        self.iterations += 1
-        if self.iterations % self.log_interval == 0 or record.schedule_done:
-            model.dump_logs()
-        if record.phase_done:
-            model._checkpoint_phase(record)
-        self.callback.update_locals({"record": record})
-        if not self.callback.on_step():
-            self.stop = True
+    if hierarchy is None:
+        hierarchy = HierarchyConfig(**flat_hierarchy)
+    if settings is None:
+        base = {**QUICK_SETTINGS} if quick else {}
+        settings = TrainSettings(**{**base, **flat_settings})
+    return hierarchy, settings
 
 
-def resolve_schedule(
-    schedule: str | Sequence[Phase | dict[str, Any]], n_levels: int, n_cycles: int = 4, n_level2_cycles: int = 2
-) -> list[Phase]:
-    """A schedule name or a list of phases -> a validated list of phases."""
-    if isinstance(schedule, str):
-        if schedule == "default":
-            return build_schedule(n_levels, n_cycles, n_level2_cycles)
-        if schedule == "quick":
-            return quick_schedule(n_levels)
-        raise ValueError(f"unknown schedule {schedule!r}: use 'default', 'quick' or a list of Phase entries")
-    if not isinstance(schedule, Sequence):
-        raise TypeError(f"schedule must be a name or a list of phases, got {type(schedule).__name__}")
-    return as_schedule(list(schedule), n_levels)  # type: ignore[arg-type]
+def _flat_form_doc() -> str:
+    """The ``:param:`` lines of both config dataclasses, appended to HLSL's docstring (one source)."""
+    lines = ["", "    Flat keyword arguments (fields of ``HierarchyConfig``, then of ``TrainSettings``):", ""]
+    for cls in (HierarchyConfig, TrainSettings):
+        doc = inspect.getdoc(cls) or ""
+        lines += ["    " + line for line in doc.splitlines() if line.startswith((":param", "    "))]
+    return "\n".join(lines) + "\n"
+
+
+HLSL.__doc__ = (HLSL.__doc__ or "") + _flat_form_doc()
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:

@@ -56,6 +56,7 @@ class HLSLPolicy(BasePolicy):
             self.obs_indices,
             HierarchyConfig(**self.hierarchy_config),
         )
+        self.prior_rng = np.random.default_rng()  # HLSL seeds it with the model's seed (seed_prior)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {
@@ -73,13 +74,11 @@ class HLSLPolicy(BasePolicy):
         """Stateless fallback: the prior-mean skill of the top level at its first step."""
         level = self.n_levels
         stack = SkillStack(self.hierarchy, level, torch.zeros(observation.shape[0], self.hierarchy.latent_dim))
-        return self._act(stack, observation.float(), deterministic)
+        return stack.act(observation.float(), deterministic)[0]
 
-    def _act(self, stack: SkillStack, obs: Tensor, deterministic: bool) -> Tensor:
-        probs = torch.softmax(self.hierarchy.primitive_logits(obs, stack.primitive_code(obs)), dim=-1)
-        action = probs.argmax(-1) if deterministic else torch.multinomial(probs, 1).squeeze(1)
-        stack.advance()
-        return action
+    def seed_prior(self, seed: int | None) -> None:
+        """Seed the generator of the prior draws of :meth:`predict` (``skill=None``); None: fresh entropy."""
+        self.prior_rng = np.random.default_rng(seed)
 
     def predict(  # type: ignore[override]
         self,
@@ -97,7 +96,8 @@ class HLSLPolicy(BasePolicy):
         :param episode_start: ``(n_envs,)`` bools; where True the skill stack restarts.
         :param deterministic: argmax actions (as in training rollouts) or sampled ones.
         :param skill: the top-level code(s) to run, ``(latent,)`` or ``(n_envs, latent)``; None draws a
-            new skill from the prior N(0, I) at every episode start.
+            new skill from the prior N(0, I) at every episode start, from :attr:`prior_rng` (seeded
+            by the model's ``seed``, so a seeded model's prior skills are reproducible).
         :param level: the level of the top skill (default: the highest level).
         """
         if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
@@ -132,7 +132,7 @@ class HLSLPolicy(BasePolicy):
             restart |= np.asarray(episode_start, dtype=bool).reshape(n_envs)
         if restart.any():
             steps[restart] = 0
-            fresh = np.random.standard_normal((int(restart.sum()), latent)).astype(np.float32)
+            fresh = self.prior_rng.standard_normal((int(restart.sum()), latent)).astype(np.float32)
             codes[restart, level - 1] = fresh
         if skills is not None:
             codes[:, level - 1] = skills
@@ -140,7 +140,7 @@ class HLSLPolicy(BasePolicy):
         with torch.no_grad():
             stack = SkillStack(self.hierarchy, level, torch.from_numpy(codes[:, level - 1].copy()))
             stack.load_state(torch.from_numpy(codes), torch.from_numpy(steps))
-            actions = self._act(stack, torch.from_numpy(obs), deterministic).numpy()
+            actions = stack.act(torch.from_numpy(obs), deterministic)[0].numpy()
             new_codes, new_steps = stack.state()
         new_state = (new_codes.numpy(), new_steps.numpy())
         return (actions[0] if single else actions), new_state

@@ -1,4 +1,8 @@
-"""Architecture configuration of the skill hierarchy (spec section 2; the paper's values are the defaults)."""
+"""Architecture of the skill hierarchy (docs/algorithm.md, sections 1-2); the paper's values are the defaults.
+
+The one home of every architecture setting: ``HLSL`` takes it as ``hierarchy=HierarchyConfig(...)``
+or builds it from flat keyword arguments named by its fields.
+"""
 
 from __future__ import annotations
 

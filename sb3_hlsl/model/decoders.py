@@ -1,4 +1,4 @@
-"""Decoders: the skill policies pi_L (spec 2.4).
+"""Decoders: the skill policies pi_L (docs/algorithm.md, section 2).
 
 Every level's decoder is the same MLP on (kept observation dims, z); only the head differs. The
 primitive head is a categorical policy over the env's actions. A higher level's head outputs the

@@ -1,4 +1,4 @@
-"""Encoders q_L(z | trajectory) of every level (spec 2.3).
+"""Encoders q_L(z | trajectory) of every level (docs/algorithm.md, section 2).
 
 Level 1 summarises 20 (observation, one-hot action) pairs. A level-L encoder (L >= 2) is a
 pyramid: the bottom LSTM of level 2 summarises each 7-step chunk (one level-1 code's period), the

@@ -1,4 +1,4 @@
-"""SkillHierarchy: all levels of the hierarchical VAE in one module (spec 2).
+"""SkillHierarchy: all levels of the hierarchical VAE in one module (docs/algorithm.md, section 2).
 
 Levels are data, not code: level 1 has a primitive encoder and a categorical policy; every level
 L >= 2 has encoder parts (bottom, top, heads) and a code decoder f_L. Encoding, teacher-forced

@@ -1,4 +1,4 @@
-"""Layer-norm LSTM (spec 2.1) and the bidirectional layer over variable-length sequences (spec 2.2).
+"""Layer-norm LSTM and the bidirectional layer over variable-length sequences (docs/algorithm.md, section 2).
 
 The encoders are tiny (hidden size 12) and the sequences short (7 to 20 steps), so the cost is
 Python overhead per time step, not arithmetic. The bidirectional layer therefore runs both
@@ -22,7 +22,7 @@ _FORGET_SHIFT = torch.tensor([0.0, FORGET_BIAS, 0.0, 0.0]).unsqueeze(1)  # (4, 1
 
 
 def layer_norm(x: Tensor, gain: Tensor, bias: Tensor) -> Tensor:
-    """Layer norm over the last dimension with the reference's epsilon rule (spec 2.1).
+    """Layer norm over the last dimension with the reference's epsilon rule (docs/deviations.md, section 3.4).
 
     The fused kernel computes ``(x - mean) / sqrt(var + 1e-12)``; rows whose variance is below
     1e-12 (near-constant gate vectors) instead get 0.01 added to the variance, as in the reference,

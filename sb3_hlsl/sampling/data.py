@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -83,30 +84,22 @@ class TrajectoryBatch:
             skills=None if self.skills is None else self.skills[idx],
         )
 
-    def with_source(self, label: int) -> TrajectoryBatch:
-        return replace(self, source=torch.full((len(self),), label, dtype=torch.long))
+    #: the tensors a saved batch keeps (``terminated`` / ``final_states`` only matter within an iteration)
+    SAVED_TENSORS: ClassVar[tuple[str, ...]] = ("observations", "actions", "probs", "lengths", "source")
 
-    @staticmethod
-    def concat(batches: Sequence[TrajectoryBatch]) -> TrajectoryBatch:
-        if not batches:
-            raise ValueError("cannot concatenate an empty list of batches")
-        first = batches[0]
-        if any(b.level != first.level or b.horizon != first.horizon for b in batches):
-            raise ValueError("cannot concatenate batches of different levels or horizons")
+    def to_dict(self) -> dict[str, Any]:
+        """Tensors and plain values only, so a trainer state loads with ``torch.load(weights_only=True)``.
 
-        def cat_opt(name: str) -> Tensor | None:
-            values = [getattr(b, name) for b in batches]
-            return None if any(v is None for v in values) else torch.cat(values)
+        ``terminated`` and ``final_states`` are not kept: they are used within the iteration that
+        sampled the batch, never by the pending data or the reused selection rollouts of a resume.
+        """
+        out: dict[str, Any] = {name: getattr(self, name) for name in self.SAVED_TENSORS}
+        out["level"] = self.level
+        out["skills"] = self.skills
+        return out
 
-        states = [b.final_states for b in batches]
-        return TrajectoryBatch(
-            observations=torch.cat([b.observations for b in batches]),
-            actions=torch.cat([b.actions for b in batches]),
-            probs=torch.cat([b.probs for b in batches]),
-            lengths=torch.cat([b.lengths for b in batches]),
-            level=first.level,
-            source=torch.cat([b.source for b in batches]),
-            terminated=cat_opt("terminated"),
-            final_states=None if any(s is None for s in states) else np.concatenate(states),  # type: ignore[arg-type]
-            skills=cat_opt("skills"),
-        )
+    @classmethod
+    def from_dict(cls, saved: dict[str, Any]) -> TrajectoryBatch:
+        """The batch :meth:`to_dict` saved."""
+        tensors = {name: saved[name] for name in cls.SAVED_TENSORS}
+        return cls(**tensors, level=int(saved["level"]), skills=saved["skills"])

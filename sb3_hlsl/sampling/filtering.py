@@ -1,4 +1,4 @@
-"""Length filtering of level-2/3 training data, spec section 4.5.
+"""Length filtering of level-2/3 training data (docs/algorithm.md, section 3.3).
 
 Level-2/3 skills are trained only on trajectories that keep the pole up for long enough.
 During the "logistic" (repulsion) iterations the argmax trajectories are mixed with repulsion
@@ -28,11 +28,10 @@ _FLOOR_EPS = 1e-9
 class FilterResult:
     """Outcome of a length filter.
 
-    Attributes:
-        argmax_keep: (K_a,) int64 indices into the argmax lengths that are kept, ascending.
-        repulsion_keep: (K_r,) int64 indices into the repulsion lengths that are kept, ascending
-            (empty for :func:`percentile_filter`).
-        cutoff: the length threshold actually applied (after the cap).
+    :param argmax_keep: (K_a,) int64 indices into the argmax lengths that are kept, ascending.
+    :param repulsion_keep: (K_r,) int64 indices into the repulsion lengths that are kept, ascending
+        (empty for :func:`percentile_filter`).
+    :param cutoff: the length threshold actually applied (after the cap).
     """
 
     argmax_keep: np.ndarray
@@ -41,9 +40,10 @@ class FilterResult:
 
 
 def argmax_share_cap(ratio: float) -> float:
-    """Maximum share of argmax trajectories in the filtered set, given ``ratio = cutoff / M``.
+    """Maximum share of argmax trajectories in the filtered set, given ``ratio = cutoff / horizon``.
 
-    Table of spec 4.5: 0.25 if ratio < 0.5; 0.5 if < 0.75; 0.75 if < 0.9; else 0.9.
+    The r_max table of docs/algorithm.md, section 3.3: 0.25 if ratio < 0.5; 0.5 if < 0.75;
+    0.75 if < 0.9; else 0.9.
     """
     if ratio < 0.5:
         return 0.25
@@ -62,37 +62,36 @@ def ratio_rule(
     argmax_lengths: np.ndarray,
     repulsion_lengths: np.ndarray,
     percentile: float,
-    max_length: int,
+    horizon: int,
     cap: float | None = None,
 ) -> FilterResult:
-    """Argmax-vs-repulsion ratio rule (spec 4.5).
+    """Argmax-vs-repulsion ratio rule (docs/algorithm.md, section 3.3).
 
     1. ``cutoff`` = ``percentile``-th percentile (numpy linear interpolation) of the ARGMAX
        lengths only, then ``min(cutoff, cap)`` if a cap is given (the warm-up variants at level 2
        use the 80th percentile capped by the from-reset median ``g``).
-    2. ``r_max = argmax_share_cap(cutoff / max_length)``.
+    2. ``r_max = argmax_share_cap(cutoff / horizon)``.
     3. Keep every repulsion trajectory with length >= cutoff (``n_r``).
     4. Of the ``n_a`` argmax trajectories with length >= cutoff keep the
        ``min(n_a, floor(r_max * (n_a + n_r)))`` LONGEST; ties are broken by the lower index
        (stable sort by descending length), so the result is deterministic.
 
-    Args:
-        argmax_lengths: (N_a,) lengths of the argmax trajectories (must be non-empty).
-        repulsion_lengths: (N_r,) lengths of the repulsion trajectories (may be empty).
-        percentile: in [0, 100] (50 from reset, 80 for the warm-up variants).
-        max_length: full trajectory length M (70 at level 2, 490 at level 3).
-        cap: optional upper bound ``g`` on the cutoff.
+    :param argmax_lengths: (N_a,) lengths of the argmax trajectories (must be non-empty).
+    :param repulsion_lengths: (N_r,) lengths of the repulsion trajectories (may be empty).
+    :param percentile: in [0, 100] (50 from reset, 80 for the warm-up variants).
+    :param horizon: full trajectory length M (70 at level 2, 490 at level 3).
+    :param cap: optional upper bound ``g`` on the cutoff.
     """
     a = _as_lengths(argmax_lengths)  # (N_a,)
     r = _as_lengths(repulsion_lengths)  # (N_r,)
     if a.size == 0:
         raise ValueError("ratio_rule needs at least one argmax trajectory")
-    if max_length <= 0:
-        raise ValueError(f"max_length must be positive, got {max_length}")
+    if horizon <= 0:
+        raise ValueError(f"horizon must be positive, got {horizon}")
     cutoff = float(np.percentile(a, percentile))
     if cap is not None:
         cutoff = min(cutoff, float(cap))
-    r_max = argmax_share_cap(cutoff / max_length)
+    r_max = argmax_share_cap(cutoff / horizon)
 
     repulsion_keep = np.flatnonzero(r >= cutoff).astype(np.int64)  # (n_r,)
     candidates = np.flatnonzero(a >= cutoff).astype(np.int64)  # (n_a,)
@@ -111,12 +110,11 @@ def percentile_filter(
     """Const-iteration filter: keep argmax trajectories with length >= min(percentile value, cap).
 
     With ``percentile=50`` this is the "top half by length" of the paper; because the test is
-    ``>=`` the median, ties keep more than half (spec 6.8).
+    ``>=`` the median, ties keep more than half (docs/deviations.md, section 4, item 8).
 
-    Args:
-        lengths: (N,) argmax trajectory lengths (must be non-empty).
-        percentile: in [0, 100].
-        cap: optional upper bound ``g`` on the cutoff.
+    :param lengths: (N,) argmax trajectory lengths (must be non-empty).
+    :param percentile: in [0, 100].
+    :param cap: optional upper bound ``g`` on the cutoff.
     """
     a = _as_lengths(lengths)  # (N,)
     if a.size == 0:

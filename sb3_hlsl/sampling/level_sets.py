@@ -7,19 +7,17 @@ set and, when annealing, three repulsion sets of the selected skills. The warm-u
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.envs.base import BatchEnvFactory
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout, warm_up_states
-
-EnvFactory = Callable[[int], BatchEnv]
 
 
 @dataclass(frozen=True)
@@ -45,12 +43,45 @@ class StartVariant:
 FROM_RESET = StartVariant()
 
 
+@dataclass(frozen=True)
+class SetLayout:
+    """How the rows of an iteration's sets are labelled in ``TrajectoryBatch.source``, both ways.
+
+    Each start variant has ``1 + n_repulsion_sets`` sets: set 0 is the argmax set, sets 1.. the
+    repulsion sets. A row's label is ``variant * sets_per_variant + set``; the filters read it
+    back through :meth:`argmax_rows` / :meth:`repulsion_rows`, so the layout is written once.
+    """
+
+    n_variants: int
+    n_repulsion_sets: int
+
+    @property
+    def sets_per_variant(self) -> int:
+        return 1 + self.n_repulsion_sets
+
+    def labels(self, rows_per_set: int) -> Tensor:
+        """(n_variants * sets_per_variant * rows_per_set,) labels, set by set in variant order."""
+        return torch.arange(self.n_variants * self.sets_per_variant).repeat_interleave(rows_per_set)
+
+    def is_argmax(self, source: np.ndarray) -> np.ndarray:
+        """(B,) bool: the row belongs to an argmax set (of any variant)."""
+        return source % self.sets_per_variant == 0
+
+    def argmax_rows(self, source: np.ndarray, variant: int) -> np.ndarray:
+        """Row indices of ``variant``'s argmax set."""
+        return np.flatnonzero(source == variant * self.sets_per_variant)
+
+    def repulsion_rows(self, source: np.ndarray, variant: int) -> np.ndarray:
+        """Row indices of ``variant``'s repulsion sets."""
+        return np.flatnonzero((source // self.sets_per_variant == variant) & ~self.is_argmax(source))
+
+
 def start_states(
     variant: StartVariant,
     n: int,
     old: SkillHierarchy | None,
     grid: Tensor,
-    env_factory: EnvFactory,
+    env_factory: BatchEnvFactory,
     rng: np.random.Generator,
     generator: torch.Generator,
     code_pool_size: int | None = None,
@@ -71,29 +102,34 @@ def sample_level_sets(
     skills: Tensor,
     variants: Sequence[StartVariant],
     n_repulsion_sets: int,
-    env_factory: EnvFactory,
+    env_factory: BatchEnvFactory,
     rng: np.random.Generator,
     generator: torch.Generator,
     *,
     old: SkillHierarchy | None = None,
     grid: Tensor | None = None,
-    argmax_replace_prob: float = 0.0,
-    repulsion_prob: float = 0.5,
+    replace_prob: float = 0.0,
+    repulsion_replace_prob: float = 0.0,
     code_pool_size: int | None = None,
 ) -> tuple[TrajectoryBatch, int]:
-    """Sample every set of an iteration. Row ``source`` = ``variant_index * (1 + n_rep) + set``.
+    """Sample every set of an iteration; rows are labelled by :class:`SetLayout`.
 
-    Set 0 of each variant is the argmax set (or the random-sub-skill set when
-    ``argmax_replace_prob`` is 1), sets 1.. are repulsion sets. Returns (batch, env steps).
+    Set 0 of each variant is the argmax set (``replace_prob`` 0; 1 makes it the random-sub-skill
+    set), sets 1.. are repulsion sets, whose sub-skill choices are replaced with
+    ``repulsion_replace_prob`` (the trainer passes ``TrainSettings.repulsion_prob``; it must be
+    given when ``n_repulsion_sets`` > 0). Returns (batch, env steps).
     """
+    if n_repulsion_sets > 0 and not repulsion_replace_prob > 0:
+        raise ValueError("repulsion sets need repulsion_replace_prob > 0 (TrainSettings.repulsion_prob)")
     n = skills.shape[0]
-    per_variant = 1 + n_repulsion_sets
+    layout = SetLayout(len(variants), n_repulsion_sets)
+    per_variant = layout.sets_per_variant
     total = len(variants) * per_variant * n
     z = skills.repeat(len(variants) * per_variant, 1)  # (total, latent)
     prob = torch.tensor(
-        [argmax_replace_prob if s == 0 else repulsion_prob for _ in variants for s in range(per_variant)]
+        [replace_prob if s == 0 else repulsion_replace_prob for _ in variants for s in range(per_variant)]
     ).repeat_interleave(n)
-    source = torch.arange(len(variants) * per_variant).repeat_interleave(n)
+    source = layout.labels(n)
     states: np.ndarray | None = None
     usable = np.zeros(total, dtype=bool)  # rows that start from a warm-up's end (the rest are reset)
     env_steps = 0

@@ -1,4 +1,4 @@
-"""Primitive-level samplers (spec 4.2): (state, action) pair sets for the level-1 VAE.
+"""Primitive-level samplers (docs/algorithm.md, section 3.2): (state, action) pair sets for the level-1 VAE.
 
 A primitive skill is judged by what it does in states it did not choose, so the pairs come from
 states reached by OTHER behaviour: either filler skills (non-bootstrap sampler) or old-model
@@ -8,13 +8,11 @@ actually visits). The skill's own greedy action is the label; repulsion sets fli
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import torch
 from torch import Tensor
 
-from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.envs.base import BatchEnvFactory
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.repulsion import (
@@ -28,8 +26,6 @@ from sb3_hlsl.sampling.rollout import rollout
 
 #: the four primitive data sets of an iteration, in ``TrajectoryBatch.source`` order
 PRIMITIVE_SETS = ("argmax", "high", "mid", "low")
-
-EnvFactory = Callable[[int], BatchEnv]
 
 
 def _pairs_batch(obs: Tensor, probs: Tensor, z: Tensor, n_sets: int) -> TrajectoryBatch:
@@ -48,7 +44,7 @@ def _pairs_batch(obs: Tensor, probs: Tensor, z: Tensor, n_sets: int) -> Trajecto
 
 
 def random_action_pairs(
-    env_factory: EnvFactory, n_sequences: int, n_pairs: int, n_actions: int, rng: np.random.Generator
+    env_factory: BatchEnvFactory, n_sequences: int, n_pairs: int, n_actions: int, rng: np.random.Generator
 ) -> tuple[TrajectoryBatch, int]:
     """The first primitive data: from reset, ``n_pairs`` uniformly random actions (reset on a fall)."""
     env = env_factory(n_sequences)
@@ -71,7 +67,7 @@ def nonbootstrap_pairs(
     skills: Tensor,
     filler_pool: Tensor,
     n_sets: int,
-    env_factory: EnvFactory,
+    env_factory: BatchEnvFactory,
     rng: np.random.Generator,
     n_rounds: int = 20,
     block: int = 5,
@@ -104,7 +100,7 @@ def bootstrap_pairs(
     n_sets: int,
     bootstrap_level: int,
     grid: Tensor,
-    env_factory: EnvFactory,
+    env_factory: BatchEnvFactory,
     rng: np.random.Generator,
     generator: torch.Generator,
     *,

@@ -1,4 +1,4 @@
-"""Primitive repulsion labels and bootstrap position choice, spec section 4.2.
+"""Primitive repulsion labels and bootstrap position choice (docs/algorithm.md, section 3.2).
 
 Repulsion data teaches the primitive what a skill should NOT do: the rollouts stay greedy, but
 the recorded action *labels* at some (state, action) pairs are flipped to a non-argmax action.
@@ -6,15 +6,16 @@ Which pairs are flipped depends on the decoder's confidence (max action probabil
 
 * "high" / "mid" / "low" flip the pairs whose confidence rank (ascending) lies in
   ``REPULSION_RANKS`` -- note these ranks only cover the 10 LEAST confident of the 20 pairs,
-  inherited from a 10-step version of the reference (spec 6.5) -- plus every pair within
-  ``1e-3`` of that band (ties).
+  inherited from a 10-step version of the reference (docs/deviations.md, section 4, item 5) --
+  plus every pair within ``1e-3`` of that band (ties).
 * In the bootstrap sampler, the "edge" slots (positions just before a recorded fall) are
   flipped as well, because the actions that led to a fall are the ones to unlearn.
 
-Deviation (spec 6, bug b), fixed by default: the reference flips every slot ``j < number of
-edge positions`` without capping at the 10 slots that actually hold edge positions, so with
->= 6 falls in the 600-step buffer it also flips some of the random slots 10..19 and, with
->= 10 falls, all 20 labels.  :func:`edge_flip_mask` caps at 10 (``cap=None`` replicates the reference).
+Deviation (docs/deviations.md, bug b), fixed by default: the reference flips every slot
+``j < number of edge positions`` without capping at the 10 slots that actually hold edge
+positions, so with >= 6 falls in the 600-step buffer it also flips some of the random slots
+10..19 and, with >= 10 falls, all 20 labels.  :func:`edge_flip_mask` caps at 10 (``cap=None``
+replicates the reference).
 """
 
 from __future__ import annotations
@@ -46,15 +47,13 @@ def confidence_band_mask(
     Per row: sort the confidences ascending; the band is
     ``[sorted[lo] - band, sorted[hi] + band]`` (inclusive); every pair whose confidence lies in
     it is marked.  The widening makes near-ties flip together (so the number of flipped pairs
-    can exceed ``hi - lo + 1``, spec 6.f).
+    can exceed ``hi - lo + 1``; docs/deviations.md, bug f).
 
-    Args:
-        confidence: (B, P) max action probability at each chosen pair.
-        lo, hi: sorted ranks, ``0 <= lo <= hi < P``.
-        band: tie tolerance (1e-3 in the reference).
-
-    Returns:
-        (B, P) bool mask.
+    :param confidence: (B, P) max action probability at each chosen pair.
+    :param lo: lower sorted rank, ``0 <= lo <= hi``.
+    :param hi: upper sorted rank, ``lo <= hi < P``.
+    :param band: tie tolerance (1e-3 in the reference).
+    :returns: (B, P) bool mask.
     """
     conf = np.asarray(confidence, dtype=np.float64)
     if conf.ndim != 2:
@@ -79,13 +78,10 @@ def edge_flip_mask(
     edge positions.  ``cap=None`` replicates the reference (bug b): no cap, so the random slots
     ``10..19`` get flipped too when there are more than 10 edge positions.
 
-    Args:
-        n_edge_positions: (B,) number of edge positions per skill (2 per remembered fall).
-        n_pairs: slots per skill (20).
-        cap: maximum number of flipped slots, or ``None`` for the reference behaviour.
-
-    Returns:
-        (B, n_pairs) bool mask.
+    :param n_edge_positions: (B,) number of edge positions per skill (2 per remembered fall).
+    :param n_pairs: slots per skill (20).
+    :param cap: maximum number of flipped slots, or ``None`` for the reference behaviour.
+    :returns: (B, n_pairs) bool mask.
     """
     n = np.asarray(n_edge_positions, dtype=np.int64).reshape(-1)  # (B,)
     limit = n if cap is None else np.minimum(n, cap)  # (B,)
@@ -104,14 +100,11 @@ def flip_actions(
     with equal probability; for two actions it is simply the other one.  Unflipped entries are
     returned unchanged; the input is not modified.
 
-    Args:
-        actions: (B, P) integer action labels in ``[0, n_actions)``.
-        flip: (B, P) bool mask of entries to flip.
-        n_actions: size of the discrete action space (>= 2).
-        rng: source of randomness.
-
-    Returns:
-        (B, P) new labels, same dtype as ``actions``.
+    :param actions: (B, P) integer action labels in ``[0, n_actions)``.
+    :param flip: (B, P) bool mask of entries to flip.
+    :param n_actions: size of the discrete action space (>= 2).
+    :param rng: source of randomness.
+    :returns: (B, P) new labels, same dtype as ``actions``.
     """
     if n_actions < 2:
         raise ValueError(f"flipping needs at least 2 actions, got {n_actions}")
@@ -148,16 +141,14 @@ def bootstrap_positions(
     unused, so the random stream does not depend on the number of falls), then
     ``n_random_slots`` random positions.
 
-    Args:
-        end_positions: per skill, a 1-D int array of run end positions ``E < buffer_len``.
-        buffer_len: buffer size (600).
-        n_edge_slots, n_random_slots: slot counts (10 + 10).
-        rng: source of randomness (keyword-only).
-
-    Returns:
-        positions: (B, n_edge_slots + n_random_slots) int64 buffer positions.
-        n_edge_positions: (B,) int64, ``2 * len(E)`` -- NOT capped; the cap is applied by
-            :func:`edge_flip_mask`.
+    :param end_positions: per skill, a 1-D int array of run end positions ``E < buffer_len``.
+    :param buffer_len: buffer size (600).
+    :param n_edge_slots: number of edge slots (10).
+    :param n_random_slots: number of random slots (10).
+    :param rng: source of randomness (keyword-only).
+    :returns: ``(positions, n_edge_positions)``. positions: (B, n_edge_slots + n_random_slots)
+        int64 buffer positions. n_edge_positions: (B,) int64, ``2 * len(E)`` -- NOT capped; the
+        cap is applied by :func:`edge_flip_mask`.
     """
     n_slots = n_edge_slots + n_random_slots
     positions = np.zeros((len(end_positions), n_slots), dtype=np.int64)  # (B, n_slots)

@@ -1,4 +1,4 @@
-"""Batched hierarchical rollouts (spec 2.5): B skills of one level, one network call per time step.
+"""Batched hierarchical rollouts (docs/algorithm.md, section 1): B skills of one level, one network call per time step.
 
 A level-L skill z_L re-selects its sub-skill z_{L-1} = f_L(s_t, z_L) from the CURRENT state every
 ``sub_skill_period(L)`` steps (49 at level 3), which re-selects z_{L-2} every
@@ -34,7 +34,7 @@ class SkillStack:
     :param level: the level of the top skill.
     :param skills: (B, latent) top-level codes.
     :param replace_prob: (B,) probability that a top-level sub-skill choice is replaced by N(0, I).
-    :param generator: torch generator for those draws (and nothing else).
+    :param generator: torch generator for those draws and for sampled actions (None: torch's global one).
     """
 
     def __init__(
@@ -75,14 +75,29 @@ class SkillStack:
             self.codes[lv - 1] = torch.where(due.unsqueeze(1), new, self.codes[lv - 1])
         return self.codes[1]
 
+    def act(self, obs: Tensor, deterministic: bool = True, code: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """One primitive step of every copy: ``(actions (B,), probs (B, n_actions))``, then advance.
+
+        Rollouts, ``HLSL.predict`` and ``SkillWrapper`` all act through here, so training data and
+        acting after training cannot drift apart: the softmax, then argmax (ties -> the lowest
+        action) or a draw from ``generator``.
+
+        :param obs: (B, obs_dim) full observations.
+        :param deterministic: argmax actions, or sampled ones.
+        :param code: (B, latent) level-1 code to use instead of the stack's (a level-1 rollout that
+            follows a per-step code schedule).
+        """
+        z1 = self.primitive_code(obs) if code is None else code
+        probs = torch.softmax(self.hierarchy.primitive_logits(obs, z1), dim=-1)  # (B, A)
+        if deterministic:
+            actions = probs.argmax(dim=-1)
+        else:
+            actions = torch.multinomial(probs, 1, generator=self.generator).squeeze(1)
+        self.advance()
+        return actions, probs
+
     def advance(self) -> None:
         self.steps += 1
-
-    def restart(self, mask: Tensor, skills: Tensor | None = None) -> None:
-        """Start the top skill again (new ``skills`` rows where given) for the copies in ``mask``."""
-        self.steps[mask] = 0
-        if skills is not None:
-            self.codes[self.level][mask] = skills[mask]
 
     def state(self) -> tuple[Tensor, Tensor]:
         """(codes (B, level, latent) for levels 1..level, steps (B,)): what ``predict`` carries."""
@@ -174,15 +189,12 @@ def rollout(
 
     for t in range(t_max if alive.any() else 0):
         obs = torch.from_numpy(np.asarray(obs_np, dtype=np.float32))
-        z1 = skills[:, t] if step_codes else stack.primitive_code(obs)
-        p = torch.softmax(hierarchy.primitive_logits(obs, z1), dim=-1)  # (B, A)
-        a = p.argmax(dim=-1) if deterministic else torch.multinomial(p, 1, generator=generator).squeeze(1)
+        a, p = stack.act(obs, deterministic, code=skills[:, t] if step_codes else None)
         observations[:, t] = obs
         actions[:, t] = a
         probs[:, t] = p
         for lv in codes_seen:
             codes_seen[lv][:, t] = stack.codes[lv]
-        stack.advance()
         if mode == "stop":
             obs_np, terminated = env.step(a.numpy(), alive)
             newly = terminated & alive
@@ -236,7 +248,7 @@ def warm_up_states(
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Run a (usually old-model) level-``level`` skill from reset and hand back where it ended.
 
-    Varies the start states of the next rollout (spec 4.3). Returns ``(states (B, S),
+    Varies the start states of the next rollout (docs/algorithm.md, section 3.2). Returns ``(states (B, S),
     usable (B,) bool, env_steps)``: ``usable`` is False where the warm-up terminated, which the
     next rollout resets instead (as the reference does).
     """

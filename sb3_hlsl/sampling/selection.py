@@ -1,4 +1,4 @@
-"""Skill grid and skill selection ("find good region"), spec section 4.1.
+"""Skill grid and skill selection ("find good region"), docs/algorithm.md, section 3.1.
 
 Every compression iteration HLSL scores each point of a fixed latent grid by how informative
 (KL of its posterior) and, at levels 2/3, how long its greedy trajectory is, and then resamples
@@ -8,7 +8,7 @@ iteration collects data for.
 Everything here is a pure function of its inputs (plus an explicit ``numpy`` generator), so the
 rules can be unit-tested without models or environments.
 
-Deviations from the reference implementation (spec section 6), each fixed by default:
+Deviations from the reference implementation (docs/deviations.md), each fixed by default:
 
 * bug h: the reference exponentiates ``KL`` in float32, which overflows for ``KL > ~88``, and
   divides by the weight sum, which is ``0/0`` when every length term is zero.  Here weights are
@@ -49,8 +49,7 @@ def latent_grid(
     ``20 * a + b`` is ``(v[a], v[b])``, i.e. the first coordinate changes slowest.  This order
     matters because later rules (resampling, bootstrap split) keep "grid order".
 
-    Returns:
-        float32 array of shape ``(points_per_dim ** latent_dim, latent_dim)``.
+    :returns: float32 array of shape ``(points_per_dim ** latent_dim, latent_dim)``.
     """
     if points_per_dim < 1:
         raise ValueError(f"points_per_dim must be >= 1, got {points_per_dim}")
@@ -74,9 +73,8 @@ def length_floor(lengths: np.ndarray, cap: float) -> float:
     uses the median of the scored lengths, capped by that value, so that early on (when almost
     every trajectory is short) skills that are longer than *typical* still get a positive weight.
 
-    Args:
-        lengths: (N,) trajectory lengths of the scored grid skills.
-        cap: 50 at level 2, 350 at level 3.
+    :param lengths: (N,) trajectory lengths of the scored grid skills.
+    :param cap: 50 at level 2, 350 at level 3.
     """
     lengths = np.asarray(lengths, dtype=np.float64)
     if lengths.size == 0:
@@ -117,14 +115,11 @@ def selection_log_weights(
     dropped and the KL-only weights are returned, i.e. selection degrades to the primitive-level
     rule instead of producing NaNs.
 
-    Args:
-        kl: (N,) KL divergence of each grid skill's posterior to the prior.
-        lengths: (N,) trajectory lengths, or ``None`` for the KL-only (level-1) weight.
-        length_cap: cap of the length offset (50 at level 2, 350 at level 3); ``None`` uses the
-            uncapped median.
-
-    Returns:
-        (N,) float64 log weights.
+    :param kl: (N,) KL divergence of each grid skill's posterior to the prior.
+    :param lengths: (N,) trajectory lengths, or ``None`` for the KL-only (level-1) weight.
+    :param length_cap: cap of the length offset (50 at level 2, 350 at level 3); ``None`` uses the
+        uncapped median.
+    :returns: (N,) float64 log weights.
     """
     kl = np.asarray(kl, dtype=np.float64).reshape(-1)  # (N,)
     if lengths is None:
@@ -161,14 +156,11 @@ def residual_resample(
     penalised; bug d).  ``drop_trailing=True`` replicates the reference, which keeps the first
     ``n_total`` entries and so drops trailing grid points.
 
-    Args:
-        log_weights: (N,) float log weights (``-inf`` = weight 0); at least one must be finite.
-        n_total: target size (400 in the paper).
-        rng: source of randomness.
-        drop_trailing: replicate the reference's truncation.
-
-    Returns:
-        (M,) int64 grid indices, non-decreasing, ``M <= n_total``.
+    :param log_weights: (N,) float log weights (``-inf`` = weight 0); at least one must be finite.
+    :param n_total: target size (400 in the paper).
+    :param rng: source of randomness.
+    :param drop_trailing: replicate the reference's truncation.
+    :returns: (M,) int64 grid indices, non-decreasing, ``M <= n_total``.
     """
     log_weights = np.asarray(log_weights, dtype=np.float64).reshape(-1)  # (N,)
     if n_total < 0:

@@ -1,4 +1,4 @@
-"""KL weight (beta) schedule, spec section 4.7.
+"""KL weight (beta) schedule (docs/algorithm.md, section 3.4).
 
 In "logistic" iterations the KL weight is annealed from ~0 to ~1 along a logistic curve over
 one training call (one compression iteration), so the VAE first learns to reconstruct and only
@@ -16,9 +16,18 @@ from typing import Literal, overload
 
 import numpy as np
 
-__all__ = ["BetaSchedule", "logistic_beta", "n_batches"]
+__all__ = ["BetaMode", "BetaSchedule", "as_beta_mode", "logistic_beta", "n_batches"]
 
 BetaMode = Literal["logistic", "const"]
+
+
+def as_beta_mode(value: object) -> BetaMode:
+    """``value`` as a :data:`BetaMode` (e.g. read back from a saved trainer state), or a clear error."""
+    if value == "logistic":
+        return "logistic"
+    if value == "const":
+        return "const"
+    raise ValueError(f"beta mode must be 'logistic' or 'const', got {value!r}")
 
 
 def n_batches(n_samples: int, batch_size: int = 8) -> int:
@@ -42,12 +51,9 @@ def logistic_beta(step: int | np.ndarray, total_steps: int) -> float | np.ndarra
     ``k`` is chosen so that the curve spans ``k * total_steps = 12`` "logits": ~0.0025 at step
     0, 0.5 half way and ~0.9975 at ``total_steps``, independent of the schedule length.
 
-    Args:
-        step: global gradient step (scalar or array).
-        total_steps: schedule length ``E * ceil(n / 8)`` (> 0).
-
-    Returns:
-        float for a scalar step, float64 array of the same shape for an array.
+    :param step: global gradient step (scalar or array).
+    :param total_steps: schedule length ``E * ceil(n / 8)`` (> 0).
+    :returns: float for a scalar step, float64 array of the same shape for an array.
     """
     if total_steps <= 0:
         raise ValueError(f"total_steps must be positive, got {total_steps}")
@@ -64,10 +70,9 @@ def logistic_beta(step: int | np.ndarray, total_steps: int) -> float | np.ndarra
 class BetaSchedule:
     """Beta as a function of the global step of one training call.
 
-    Attributes:
-        mode: "logistic" (annealed, ``target * logistic_beta``) or "const" (``target``).
-        total_steps: schedule length ``E * ceil(n / 8)``; required for "logistic".
-        target: final / constant beta (1.0 in the reference).
+    :param mode: "logistic" (annealed, ``target * logistic_beta``) or "const" (``target``).
+    :param total_steps: schedule length ``E * ceil(n / 8)``; required for "logistic".
+    :param target: final / constant beta (1.0 in the reference).
     """
 
     mode: BetaMode = "logistic"

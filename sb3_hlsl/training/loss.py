@@ -1,4 +1,4 @@
-"""ELBO loss of the HLSL VAEs, spec section 4.6.
+"""ELBO loss of the HLSL VAEs (docs/algorithm.md, section 3.4).
 
 Per batch (sums, not means):
 
@@ -8,8 +8,8 @@ Per batch (sums, not means):
   ended early are the ones that made the pole fall);
 * KL: ``beta * sum_b KL_b``; total = reconstruction + beta * KL.
 
-Deviation (spec 6, bug a), fixed by default: the reference does not mask the padding after a
-trajectory's end, so up to 69/70 (level 2) or 489/490 (level 3) padded positions per short
+Deviation (docs/deviations.md, bug a), fixed by default: the reference does not mask the padding
+after a trajectory's end, so up to 69/70 (level 2) or 489/490 (level 3) padded positions per short
 trajectory enter with normal weight and target action 0 at the zero state ("push left at the
 rest state").  :func:`loss_position_weights` gives them weight 0 unless ``mask_padding=False``.
 """
@@ -38,8 +38,9 @@ def default_tail_length(level: int) -> int:
 
     Level 1 has no lengths, hence no tail (0); level 2: 7 (one primitive chunk); level 3: 25.
     The reference has only three levels; for level >= 4 this project keeps the level-3 value 25
-    (a choice, not from the spec): the tail is meant to cover the few primitive steps that led to
-    the fall, which does not grow with the number of levels above them.
+    (a choice, not from the reference; docs/deviations.md, section 3.8): the tail is meant to
+    cover the few primitive steps that led to the fall, which does not grow with the number of
+    levels above them.
     """
     if level < 1:
         raise ValueError(f"level must be >= 1, got {level}")
@@ -68,17 +69,14 @@ def loss_position_weights(
       ``t >= L`` get weight 0 if ``mask_padding`` (default), else normal weight 1 (bug a).
       A trajectory with ``L == horizon`` did not fall, so it has no tail.
 
-    Args:
-        lengths: (B,) integer lengths in ``[0, horizon]``, or ``None``.
-        horizon: full trajectory length T (20 / 70 / 490).
-        tail_length: see :func:`default_tail_length`.
-        mask_padding: mask padded positions out of the loss (fix of bug a).
-        device: device of the result when ``lengths`` is None (else ``lengths.device``).
-
-    Returns:
-        normal: (B, T) float32 weights (``(1, T)`` when ``lengths`` is None).
-        tail: (B, T) float32 weights, disjoint from ``normal`` (each position has weight 1 in at
-            most one of them).
+    :param lengths: (B,) integer lengths in ``[0, horizon]``, or ``None``.
+    :param horizon: full trajectory length T (20 / 70 / 490).
+    :param tail_length: see :func:`default_tail_length`.
+    :param mask_padding: mask padded positions out of the loss (fix of bug a).
+    :param device: device of the result when ``lengths`` is None (else ``lengths.device``).
+    :returns: ``(normal, tail)``. normal: (B, T) float32 weights (``(1, T)`` when ``lengths`` is
+        None). tail: (B, T) float32 weights, disjoint from ``normal`` (each position has weight 1
+        in at most one of them).
     """
     if horizon <= 0:
         raise ValueError(f"horizon must be positive, got {horizon}")
@@ -105,12 +103,11 @@ def loss_position_weights(
 class LossTerms(NamedTuple):
     """Scalar loss terms of one batch (float64; ``total`` carries the gradient).
 
-    Attributes:
-        total: ``reconstruction + beta * kl``.
-        reconstruction: ``nll + unlikelihood``.
-        kl: sum of the per-sample KL (without beta).
-        nll: normal part, ``sum normal_w * -log(p + 1e-6)``.
-        unlikelihood: tail part, ``sum tail_w * -log(1 - p + 1e-6)``.
+    :param total: ``reconstruction + beta * kl``.
+    :param reconstruction: ``nll + unlikelihood``.
+    :param kl: sum of the per-sample KL (without beta).
+    :param nll: normal part, ``sum normal_w * -log(p + 1e-6)``.
+    :param unlikelihood: tail part, ``sum tail_w * -log(1 - p + 1e-6)``.
     """
 
     total: Tensor
@@ -132,12 +129,11 @@ def elbo_loss(
     Computed in float64 (as the reference does) so that ``1 - p`` for confident decoders keeps
     its precision.
 
-    Args:
-        log_prob: (B, T) log pi(recorded action) of the decoder.
-        normal_w: (B, T) or (1, T) normal weights (see :func:`loss_position_weights`).
-        tail_w: (B, T) or (1, T) tail weights.
-        kl: (B,) per-sample KL to the prior (see :func:`kl_standard_normal`).
-        beta: KL weight.
+    :param log_prob: (B, T) log pi(recorded action) of the decoder.
+    :param normal_w: (B, T) or (1, T) normal weights (see :func:`loss_position_weights`).
+    :param tail_w: (B, T) or (1, T) tail weights.
+    :param kl: (B,) per-sample KL to the prior (see :func:`kl_standard_normal`).
+    :param beta: KL weight.
     """
     lp = log_prob.to(torch.float64)  # (B, T)
     p = torch.exp(lp)  # (B, T)
@@ -158,10 +154,8 @@ def kl_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
 
     ``-0.5 * sum_d (1 + logvar - mu^2 - exp(logvar))`` over the last dimension.
 
-    Args:
-        mu, logvar: (B, D).
-
-    Returns:
-        (B,) KL (no free bits: the reference's KL tolerance is 0).
+    :param mu: (B, D) posterior means.
+    :param logvar: (B, D) posterior log-variances.
+    :returns: (B,) KL (no free bits: the reference's KL tolerance is 0).
     """
     return -0.5 * torch.sum(1.0 + logvar - mu.pow(2) - torch.exp(logvar), dim=-1)

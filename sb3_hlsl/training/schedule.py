@@ -1,4 +1,4 @@
-"""The training schedule as data (spec section 3).
+"""The training schedule as data (docs/algorithm.md, section 4).
 
 A schedule is a list of :class:`Phase` entries. Each phase trains ONE level for a few
 "compression iterations" (select skills -> sample -> filter -> train); the first
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 OldModel = Literal["phase_start", "cycle_start"]
 
@@ -143,10 +143,15 @@ def default_schedule() -> list[Phase]:
     return build_schedule(3)
 
 
+#: the settings the "quick" schedule pairs with: a 5 x 5 grid and small data sets (seconds on CartPole-mod).
+#: ``HLSL(schedule="quick")`` starts from these instead of the paper's values where no setting is given.
+QUICK_SETTINGS: dict[str, Any] = {"grid_points_per_dim": 5, "primitive_random_sequences": 40, "bootstrap_buffer": 200}
+
+
 def quick_schedule(n_levels: int = 3) -> list[Phase]:
     """Every level trained, one short iteration per phase (smoke tests, demos, CI).
 
-    Pair it with a small grid and few epochs (``HLSL(schedule="quick")`` does).
+    Pair it with a small grid and few epochs (``HLSL(schedule="quick")`` uses :data:`QUICK_SETTINGS`).
     """
     phases = [Phase(level=1, iterations=1, annealed_iterations=0, initial_epochs=1, const_epochs=1)]
     for level in range(2, n_levels + 1):
@@ -191,3 +196,25 @@ def as_schedule(schedule: Sequence[Phase | Mapping[str, Any]] | Iterable[Phase],
                 f"schedule phase {index} bootstraps on level {phase.bootstrap}, which is not trained before it"
             )
     return phases
+
+
+def resolve_schedule(
+    schedule: str | Sequence[Phase | Mapping[str, Any]],
+    n_levels: int,
+    n_cycles: int | None = None,
+    n_level2_cycles: int | None = None,
+) -> list[Phase]:
+    """A schedule name ("default", "quick") or a list of phases -> a validated list of phases.
+
+    ``n_cycles`` / ``n_level2_cycles`` shape the "default" schedule (None: :func:`build_schedule`'s values).
+    """
+    if isinstance(schedule, str):
+        if schedule == "default":
+            shape = {k: v for k, v in (("n_cycles", n_cycles), ("n_level2_cycles", n_level2_cycles)) if v is not None}
+            return build_schedule(n_levels, **shape)
+        if schedule == "quick":
+            return quick_schedule(n_levels)
+        raise ValueError(f"unknown schedule {schedule!r}: use 'default', 'quick' or a list of Phase entries")
+    if not isinstance(schedule, Sequence):
+        raise TypeError(f"schedule must be a name or a list of phases, got {type(schedule).__name__}")
+    return as_schedule(cast("list[Phase | Mapping[str, Any]]", list(schedule)), n_levels)

@@ -1,12 +1,14 @@
-"""Algorithm hyper-parameters of HLSL training (spec section 4), the reference's values as defaults.
+"""Algorithm hyper-parameters of HLSL training (docs/algorithm.md, section 3), the reference's values as defaults.
 
-The ``fix_*`` flags select the fixed behaviour for the reference bugs listed in spec section 6
-(all True by default; False replicates the reference). ``docs/deviations.md`` explains each.
+This dataclass is the one home of every algorithm setting and its default: ``HLSL`` takes it as
+``settings=TrainSettings(...)`` or builds it from flat keyword arguments named by its fields.
+The ``fix_*`` flags select the fixed behaviour for the reference bugs listed in
+``docs/deviations.md`` (all True by default; False replicates the reference).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 
@@ -100,7 +102,3 @@ class TrainSettings:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-    @classmethod
-    def field_names(cls) -> list[str]:
-        return [f.name for f in fields(cls)]

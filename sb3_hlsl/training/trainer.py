@@ -4,17 +4,20 @@ Read :meth:`HLSLTrainer.run_iteration` top to bottom for what one iteration does
 is atomic: between two iterations (a "safe point") the whole training state is
 :meth:`HLSLTrainer.state_dict`, so a run can stop there and resume exactly.
 
-One iteration of a level-1 phase (spec 4.2): train on the pending data, select skills, sample
-the four pair sets (argmax + three repulsion label sets) that become the next pending data.
-One iteration of a level >= 2 phase (4.3, 4.4): select skills, sample argmax (+ repulsion)
-trajectories from every start variant in one batched rollout, filter by length, train.
+One iteration of a level-1 phase: train on the pending data, select skills, sample the four
+pair sets (argmax + three repulsion label sets) that become the next pending data. One iteration
+of a level >= 2 phase: select skills, sample argmax (+ repulsion) trajectories from every start
+variant in one batched rollout, filter by length, train (docs/algorithm.md, sections 3 and 4).
+
+:meth:`HLSLTrainer.run` is the one training loop; ``HLSL.learn`` drives it through
+:class:`TrainerHooks` (callbacks, logging, budgets, safe-point snapshots).
 """
 
 from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -24,12 +27,12 @@ from torch import Tensor
 
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.envs.base import BatchEnv
-from sb3_hlsl.evaluation.metrics import SkillMetrics, grid_posteriors, skill_metrics
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.filtering import percentile_filter, ratio_rule
-from sb3_hlsl.sampling.level_sets import FROM_RESET, StartVariant, sample_level_sets
+from sb3_hlsl.sampling.level_sets import FROM_RESET, SetLayout, StartVariant, sample_level_sets
 from sb3_hlsl.sampling.primitive import (
+    PRIMITIVE_SETS,
     apply_repulsion_labels,
     bootstrap_pairs,
     nonbootstrap_pairs,
@@ -37,6 +40,8 @@ from sb3_hlsl.sampling.primitive import (
 )
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid, residual_resample, selection_log_weights
+from sb3_hlsl.training.beta import BetaMode, as_beta_mode
+from sb3_hlsl.training.diagnostics import SkillMetrics, grid_posteriors, skill_metrics
 from sb3_hlsl.training.loss import kl_standard_normal
 from sb3_hlsl.training.schedule import Phase
 from sb3_hlsl.training.settings import TrainSettings
@@ -51,7 +56,7 @@ class IterationRecord:
     phase: Phase
     iteration: int
     n_selected: int
-    beta_mode: str
+    beta_mode: BetaMode
     epochs: int
     train: TrainStats
     kept: dict[str, float]
@@ -80,7 +85,10 @@ class IterationRecord:
 
 
 class TrainerHooks:
-    """What the engine tells the outside world (the SB3 wrapper implements these)."""
+    """What the engine tells the outside world, and how the outside world stops it (``HLSL`` implements these)."""
+
+    def on_iteration_start(self) -> None:
+        """Called before every iteration :meth:`HLSLTrainer.run` starts."""
 
     def on_env_steps(self, total_env_steps: int) -> None:
         """Called after every sampling call with the running total of primitive env steps."""
@@ -92,7 +100,7 @@ class TrainerHooks:
         """Called at every safe point (the end of an iteration)."""
 
     def stop_requested(self) -> bool:
-        """Checked at every safe point: True ends :meth:`HLSLTrainer.run` there."""
+        """Checked at every safe point, before each iteration: True ends :meth:`HLSLTrainer.run` there."""
         return False
 
 
@@ -104,8 +112,7 @@ class _PhaseState:
     old_model: SkillHierarchy | None = None
     pending: TrajectoryBatch | None = None  # level 1: the data of the next training call
     pending_epochs: int = 0
-    beta_mode: str = "logistic"
-    extra: dict[str, Any] = field(default_factory=dict)
+    beta_mode: BetaMode = "logistic"
 
 
 class HLSLTrainer:
@@ -153,6 +160,23 @@ class HLSLTrainer:
     def n_selected(self) -> int:
         return self.settings.n_selected or len(self.grid)
 
+    @property
+    def iterations_total(self) -> int:
+        """Iterations of the whole schedule."""
+        return sum(p.iterations for p in self.schedule)
+
+    @property
+    def iterations_done(self) -> int:
+        """Iterations of the schedule completed so far."""
+        return sum(p.iterations for p in self.schedule[: self.phase_index]) + self.iteration
+
+    def set_env(self, env: gym.Env | str | None) -> None:
+        """Sample from copies of ``env`` from now on (the cached env batches of the old one are closed)."""
+        for batch_env in self._envs.values():
+            batch_env.close()
+        self._envs.clear()
+        self.env_template = env
+
     def restart(self) -> None:
         """Go back to the first phase (the weights stay as they are) and zero the step counters."""
         self.phase_index = 0
@@ -164,20 +188,15 @@ class HLSLTrainer:
         self._cycle_of_model = None
         self._reset_batch = None
 
-    def run(
-        self,
-        hooks: TrainerHooks | None = None,
-        max_env_steps: int | None = None,
-    ) -> bool:
-        """Run iterations until the schedule ends, ``max_env_steps`` is passed or a hook asks to stop.
+    def run(self, hooks: TrainerHooks | None = None) -> bool:
+        """The training loop: run iterations until the schedule ends or ``hooks.stop_requested()``.
 
-        Stops only at safe points. Returns True when the whole schedule has run.
+        Stops only at safe points (between iterations). Returns True when the whole schedule has run.
         """
         hooks = hooks or TrainerHooks()
-        while not self.done:
+        while not self.done and not hooks.stop_requested():
+            hooks.on_iteration_start()
             self.run_iteration(hooks)
-            if hooks.stop_requested() or (max_env_steps is not None and self.env_steps >= max_env_steps):
-                break
         return self.done
 
     def run_iteration(self, hooks: TrainerHooks | None = None) -> IterationRecord:
@@ -269,7 +288,8 @@ class HLSLTrainer:
             if annealed:
                 state.pending, state.pending_epochs = sets, s.logistic_epochs_primitive
             else:
-                state.pending = sets.select(torch.nonzero(sets.source == 0).squeeze(1))
+                argmax_set = PRIMITIVE_SETS.index("argmax")
+                state.pending = sets.select(torch.nonzero(sets.source == argmax_set).squeeze(1))
                 state.pending_epochs, state.beta_mode = phase.const_epochs, "const"
         metrics, mu, logvar, lengths = self._grid_diagnostics(1, hooks)
         t_sample += time.perf_counter() - t2
@@ -298,15 +318,16 @@ class HLSLTrainer:
         batch, steps = sample_level_sets(
             self.hierarchy, level, skills, variants, n_rep, self._env, self.rng, self.generator,
             old=self._phase.old_model if self._phase else None, grid=self.grid,
-            argmax_replace_prob=base_prob, repulsion_prob=s.repulsion_prob, code_pool_size=self._code_pool(len(skills)),
+            replace_prob=base_prob, repulsion_replace_prob=s.repulsion_prob,
+            code_pool_size=self._code_pool(len(skills)),
         )
         self._count_env_steps(steps, hooks)
         # 3. Keep the long trajectories (argmax/repulsion ratio rule when annealing).
-        data, kept = self._filter_level(batch, len(variants), n_rep, annealed and n_rep > 0, horizon)
+        data, kept = self._filter_level(batch, SetLayout(len(variants), n_rep), annealed and n_rep > 0, horizon)
         t_sample = time.perf_counter() - t0
         # 4. Train the level's VAE.
         epochs = phase.initial_epochs if c == 0 else (s.logistic_epochs_level if annealed else phase.const_epochs)
-        beta_mode = "logistic" if (c == 0 or annealed) else "const"
+        beta_mode: BetaMode = "logistic" if (c == 0 or annealed) else "const"
         if phase.consolidate:
             beta_mode = "const"
         t1 = time.perf_counter()
@@ -391,19 +412,17 @@ class HLSLTrainer:
         return self._resample(selection_log_weights(kl, batch.lengths.numpy(), cap))
 
     def _filter_level(
-        self, batch: TrajectoryBatch, n_variants: int, n_rep: int, ratio: bool, horizon: int
+        self, batch: TrajectoryBatch, layout: SetLayout, ratio: bool, horizon: int
     ) -> tuple[TrajectoryBatch, dict[str, float]]:
         """Per start variant keep the long trajectories; the from-reset cutoff caps the others."""
         s = self.settings
-        per = 1 + n_rep
         lengths = batch.lengths.numpy()
         source = batch.source.numpy()
         keep: list[np.ndarray] = []
         cap: float | None = None
         n_argmax = n_rep_kept = 0
-        for k in range(n_variants):
-            a_idx = np.flatnonzero(source == k * per)
-            r_idx = np.flatnonzero((source // per == k) & (source % per != 0))
+        for k in range(layout.n_variants):
+            a_idx, r_idx = layout.argmax_rows(source, k), layout.repulsion_rows(source, k)
             pct = s.argmax_percentile if k == 0 else s.warm_percentile
             if ratio:
                 res = ratio_rule(lengths[a_idx], lengths[r_idx], pct, horizon, cap=cap)
@@ -416,7 +435,7 @@ class HLSLTrainer:
             n_rep_kept += len(res.repulsion_keep)
         index = np.concatenate(keep)
         data = batch.select(index)
-        argmax_rows = source % per == 0
+        argmax_rows = layout.is_argmax(source)
         kept = {
             "argmax": float(n_argmax),
             "repulsion": float(n_rep_kept),
@@ -426,7 +445,9 @@ class HLSLTrainer:
         }
         return data, kept
 
-    def _train(self, level: int, data: TrajectoryBatch, epochs: int, beta_mode: str, hooks: TrainerHooks) -> TrainStats:
+    def _train(
+        self, level: int, data: TrajectoryBatch, epochs: int, beta_mode: BetaMode, hooks: TrainerHooks
+    ) -> TrainStats:
         assert self._phase is not None
         s = self.settings
 
@@ -448,15 +469,15 @@ class HLSLTrainer:
         batch, _ = rollout(self.hierarchy, level, self.grid, env, generator=self.generator)
         self._count_env_steps(batch.n_steps, hooks)
         self._reset_batch = batch if level > 1 else None
-        # Travel is the change of observation dim 0 (the cart position on CartPole-mod); envs that
-        # cannot report their final state get no travel statistics.
-        position_dim = 0 if batch.final_states is not None else None
-        metrics = skill_metrics(self.hierarchy, level, env, self.grid, rollout_batch=batch, position_dim=position_dim)
+        # Travel is the change of the env's declared position (x on CartPole-mod); envs that declare
+        # none, or cannot report their final state, get no travel statistics.
+        metrics = skill_metrics(self.hierarchy, level, env, self.grid, rollout_batch=batch)
         mu, logvar = grid_posteriors(self.hierarchy, level, batch)
         return metrics, mu.numpy(), logvar.numpy(), batch.lengths.numpy()
 
     def _record(
-        self, phase: Phase, n_selected: int, beta_mode: str, epochs: int, stats: TrainStats, kept: dict[str, float],
+        self, phase: Phase, n_selected: int, beta_mode: BetaMode, epochs: int, stats: TrainStats,
+        kept: dict[str, float],
         metrics: SkillMetrics, mu: np.ndarray, logvar: np.ndarray, lengths: np.ndarray, t_sample: float, t_train: float,
     ) -> IterationRecord:
         return IterationRecord(
@@ -483,14 +504,14 @@ class HLSLTrainer:
             "cycle_of_model": -2 if self._cycle_of_model is None else self._cycle_of_model,
             "cycle_model": None if self._cycle_model is None else self._cycle_model.state_dict(),
             "phase": None,
-            "reset_batch": None if self._reset_batch is None else _batch_to_dict(self._reset_batch),
+            "reset_batch": None if self._reset_batch is None else self._reset_batch.to_dict(),
         }
         if phase is not None:
             out["phase"] = {
                 "optimizer": phase.optimizer.state_dict(),
                 "old_model": None if phase.old_model is None else phase.old_model.state_dict(),
                 "old_is_cycle_model": phase.old_model is not None and phase.old_model is self._cycle_model,
-                "pending": None if phase.pending is None else _batch_to_dict(phase.pending),
+                "pending": None if phase.pending is None else phase.pending.to_dict(),
                 "pending_epochs": phase.pending_epochs,
                 "beta_mode": phase.beta_mode,
             }
@@ -513,7 +534,7 @@ class HLSLTrainer:
             self._cycle_model.load_state_dict(state["cycle_model"])
         self._phase = None
         saved_batch = state.get("reset_batch")
-        self._reset_batch = None if saved_batch is None else _batch_from_dict(saved_batch)
+        self._reset_batch = None if saved_batch is None else TrajectoryBatch.from_dict(saved_batch)
         saved = state["phase"]
         if saved is not None and not self.done:
             phase = self.schedule[self.phase_index]
@@ -529,9 +550,9 @@ class HLSLTrainer:
             self._phase = _PhaseState(
                 optimizer=optimizer,
                 old_model=old,
-                pending=None if saved["pending"] is None else _batch_from_dict(saved["pending"]),
+                pending=None if saved["pending"] is None else TrajectoryBatch.from_dict(saved["pending"]),
                 pending_epochs=int(saved["pending_epochs"]),
-                beta_mode=str(saved["beta_mode"]),
+                beta_mode=as_beta_mode(saved["beta_mode"]),
             )
 
 
@@ -555,20 +576,3 @@ def _rng_from_tensors(rng: np.random.Generator, saved: dict[str, Any]) -> None:
         "has_uint32": int(saved["has_uint32"]),
         "uinteger": int(saved["uinteger"]),
     }
-
-
-_BATCH_TENSORS = ("observations", "actions", "probs", "lengths", "source")
-
-
-def _batch_to_dict(batch: TrajectoryBatch) -> dict[str, Any]:
-    out: dict[str, Any] = {name: getattr(batch, name) for name in _BATCH_TENSORS}
-    out["level"] = batch.level
-    out["skills"] = batch.skills
-    return out
-
-
-def _batch_from_dict(saved: dict[str, Any]) -> TrajectoryBatch:
-    return TrajectoryBatch(
-        **{name: saved[name] for name in _BATCH_TENSORS}, level=int(saved["level"]), skills=saved["skills"]
-    )
-

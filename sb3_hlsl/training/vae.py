@@ -10,7 +10,7 @@ from torch import Tensor
 
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
-from sb3_hlsl.training.beta import BetaSchedule, n_batches
+from sb3_hlsl.training.beta import BetaMode, BetaSchedule, n_batches
 from sb3_hlsl.training.loss import default_tail_length, elbo_loss, kl_standard_normal, loss_position_weights
 
 StepHook = Callable[[dict[str, float]], None]
@@ -78,17 +78,19 @@ def train_vae(
     level: int,
     data: TrajectoryBatch,
     epochs: int,
-    beta_mode: str,
+    beta_mode: BetaMode,
     optimizer: torch.optim.Optimizer,
     generator: torch.Generator,
     *,
-    batch_size: int = 8,
-    clip_value: float = 100.0,
-    clip_norm: float = 500.0,
-    mask_padding: bool = True,
+    batch_size: int,
+    clip_value: float,
+    clip_norm: float,
+    mask_padding: bool,
     on_step: StepHook | None = None,
 ) -> TrainStats:
     """Train level ``level`` on ``data`` for ``epochs`` epochs (reshuffled each epoch).
+
+    The keyword settings have no defaults here: their one home is :class:`~sb3_hlsl.training.settings.TrainSettings`.
 
     Beta follows ``beta_mode`` ("logistic" restarts at every call; "const" is 1). Each step clips
     gradients element-wise to [-clip_value, clip_value], then to global norm ``clip_norm``.
@@ -101,7 +103,7 @@ def train_vae(
     freeze_all_but(hierarchy, level)
     hierarchy.train()
     per_epoch = n_batches(n, batch_size)
-    schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size)  # type: ignore[arg-type]
+    schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size)
     params = [p for group in optimizer.param_groups for p in group["params"]]
     stats = TrainStats()
     step = 0

@@ -1,9 +1,10 @@
 """Numbers that say how good a level's skills are, measured on the fixed latent grid.
 
-The reference judges a trained level only qualitatively (videos, the latent-space plot of spec 5).
-For logging and for tests we want a few scalars per level instead, measured the same way the
-skill selection of spec 4.1 scores the grid: ONE argmax rollout per grid skill, from reset, of the
-level's full horizon (7 / 70 / 490 steps with the default hierarchy). From those rollouts:
+The reference judges a trained level only qualitatively (videos and a latent-space plot). For
+logging and for tests we want a few scalars per level instead, measured the same way the skill
+selection scores the grid (docs/algorithm.md, section 3.1): ONE argmax rollout per grid skill,
+from reset, of the level's full horizon (7 / 70 / 490 steps with the default hierarchy). From
+those rollouts:
 
 * how many skills keep the pole up for the whole horizon (``success_rate``) and the length
   distribution (median / mean) -- a level-2/3 skill is only useful if it survives its horizon;
@@ -12,13 +13,14 @@ level's full horizon (7 / 70 / 490 steps with the default hierarchy). From those
   the skill space really encodes different behaviours rather than one "balance" skill.
 
 The trainer already runs exactly these rollouts to select skills, so :func:`skill_metrics` accepts
-them (``rollout_batch``) instead of sampling again (spec 7.3, item 6: reuse selection rollouts for
-diagnostics).
+them (``rollout_batch``) instead of sampling again. They live in ``training/`` because the trainer
+logs them every iteration; :mod:`sb3_hlsl.evaluation` (reports, pictures) builds on them.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -27,15 +29,17 @@ from torch import Tensor
 
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.batch import make_batch_env
+from sb3_hlsl.envs.descriptor import EnvDescriptor, env_descriptor
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.training.settings import TrainSettings
 
 __all__ = ["SkillMetrics", "grid_posteriors", "metrics_from_batch", "skill_metrics"]
 
-#: points per latent dimension of the default grid (20 x 20 = 400 skills, as in spec 4.1)
-DEFAULT_GRID_POINTS = 20
+#: points per latent dimension of the default grid: the training grid's (20 x 20 = 400 skills)
+DEFAULT_GRID_POINTS = TrainSettings().grid_points_per_dim
 
 
 @dataclass(frozen=True)
@@ -44,8 +48,8 @@ class SkillMetrics:
 
     :param level: the level whose skills were run.
     :param n_skills: number of grid skills (rollouts).
-    :param max_length: the level's horizon, the length of a skill that never fails.
-    :param success_rate: fraction of skills whose rollout reached ``max_length`` steps.
+    :param horizon: the level's horizon, the length of a skill that never fails.
+    :param success_rate: fraction of skills whose rollout reached ``horizon`` steps.
     :param median_length: median rollout length (steps).
     :param mean_length: mean rollout length (steps).
     :param travel_min: smallest cart travel ``x_final - x_0`` over the skills (None without a position).
@@ -56,7 +60,7 @@ class SkillMetrics:
 
     level: int
     n_skills: int
-    max_length: int
+    horizon: int
     success_rate: float
     median_length: float
     mean_length: float
@@ -71,7 +75,7 @@ class SkillMetrics:
 
 
 def _as_grid(grid: np.ndarray | Tensor | None, latent_dim: int) -> Tensor:
-    """The grid as a float32 (N, latent_dim) tensor; the spec's 20^latent_dim percentile grid by default."""
+    """The grid as a float32 (N, latent_dim) tensor; the training's 20^latent_dim percentile grid by default."""
     if grid is None:
         grid = latent_grid(DEFAULT_GRID_POINTS, latent_dim)
     skills = torch.as_tensor(np.asarray(grid, dtype=np.float32))
@@ -81,21 +85,22 @@ def _as_grid(grid: np.ndarray | Tensor | None, latent_dim: int) -> Tensor:
 
 
 def metrics_from_batch(
-    batch: TrajectoryBatch, level: int, max_length: int, position_dim: int | None = 0
+    batch: TrajectoryBatch, level: int, horizon: int, position_dim: int | None
 ) -> SkillMetrics:
     """Compute :class:`SkillMetrics` from already sampled grid rollouts (one row per skill, from reset).
 
     :param batch: the rollouts; ``final_states`` is needed when ``position_dim`` is not None.
     :param level: the level that produced them (recorded in the result).
-    :param max_length: the level's horizon: a row of this length counts as a success.
-    :param position_dim: observation (and state) dimension holding the cart position (0 for CartPole),
-        or None for envs without one (the travel fields are then None).
+    :param horizon: the level's horizon: a row of this length counts as a success.
+    :param position_dim: observation (and state) dimension holding the position whose change is the
+        travel (the env descriptor's ``position_dim``: 0 on CartPole-mod), or None for envs without
+        one (the travel fields are then None).
     """
     if len(batch) == 0:
         raise ValueError("cannot compute skill metrics of an empty batch")
     lengths = batch.lengths.detach().cpu().numpy().astype(np.float64)  # (N,)
-    if np.any(lengths > max_length):
-        raise ValueError(f"rollout lengths exceed the horizon {max_length}: max is {int(lengths.max())}")
+    if np.any(lengths > horizon):
+        raise ValueError(f"rollout lengths exceed the horizon {horizon}: max is {int(lengths.max())}")
     travel: dict[str, float | None] = {}
     if position_dim is not None:
         if batch.final_states is None:
@@ -112,8 +117,8 @@ def metrics_from_batch(
     return SkillMetrics(
         level=int(level),
         n_skills=len(batch),
-        max_length=int(max_length),
-        success_rate=float(np.mean(lengths == max_length)),
+        horizon=int(horizon),
+        success_rate=float(np.mean(lengths == horizon)),
         median_length=float(np.median(lengths)),
         mean_length=float(np.mean(lengths)),
         **travel,  # type: ignore[arg-type]
@@ -127,7 +132,7 @@ def skill_metrics(
     grid: np.ndarray | Tensor | None = None,
     seed: int = 0,
     rollout_batch: TrajectoryBatch | None = None,
-    position_dim: int | None = 0,
+    descriptor: EnvDescriptor | None = None,
 ) -> SkillMetrics:
     """Run (or reuse) one argmax rollout per grid skill of ``level`` from reset and summarise them.
 
@@ -135,11 +140,13 @@ def skill_metrics(
     :param level: the level (1 .. ``hierarchy.n_levels``); rollouts last ``hierarchy.horizon(level)`` steps.
     :param env: a ``BatchEnv`` with one copy per grid skill (used as is, its RNG advances), or a
         Gymnasium env / id from which one is built with :func:`make_batch_env` seeded by ``seed``.
-    :param grid: (N, latent_dim) skill codes; default the 400-point grid of spec 4.1.
+    :param grid: (N, latent_dim) skill codes; default the 400-point training grid.
     :param seed: reset seed of the batch env built from a Gymnasium env / id (unused for a ``BatchEnv``).
     :param rollout_batch: the grid's argmax rollouts from reset, if already sampled (e.g. by the
         trainer's skill selection); then nothing is run and ``env`` is not touched.
-    :param position_dim: observation dimension of the cart position (None: no travel metrics).
+    :param descriptor: where the env's position lives (travel metrics); None: the env's own
+        ``hlsl_descriptor``. Rollouts without final states (an env that cannot report its state)
+        get no travel metrics.
     """
     hierarchy.config.check_level(level)
     horizon = hierarchy.horizon(level)
@@ -150,7 +157,7 @@ def skill_metrics(
             raise ValueError(f"rollout_batch has {rollout_batch.horizon} steps, the level-{level} horizon is {horizon}")
         if grid is not None and len(rollout_batch) != len(grid):
             raise ValueError(f"rollout_batch has {len(rollout_batch)} rows but the grid {len(grid)} skills")
-        return metrics_from_batch(rollout_batch, level, horizon, position_dim)
+        return metrics_from_batch(rollout_batch, level, horizon, _position(rollout_batch, env, descriptor))
 
     skills = _as_grid(grid, hierarchy.latent_dim)
     # A BatchEnv is used as is; anything else is built here, seeded, and closed again.
@@ -164,10 +171,16 @@ def skill_metrics(
     try:
         batch, _ = rollout(hierarchy, level, skills, batch_env)
     finally:
-        close = getattr(batch_env, "close", None)
-        if owned and callable(close):
-            close()
-    return metrics_from_batch(batch, level, horizon, position_dim)
+        if owned:
+            batch_env.close()
+    return metrics_from_batch(batch, level, horizon, _position(batch, batch_env, descriptor))
+
+
+def _position(batch: TrajectoryBatch, env: Any, descriptor: EnvDescriptor | None) -> int | None:
+    """The position dimension for travel metrics: the descriptor's (or the env's), if the batch can show travel."""
+    if batch.final_states is None:
+        return None
+    return (env_descriptor(env) if descriptor is None else descriptor).position_dim
 
 
 @torch.no_grad()

@@ -1,0 +1,103 @@
+"""What HLSL knows about an environment beyond its spaces, declared once per env.
+
+HLSL itself needs only one fact an env's spaces do not give: which observation dimensions the
+networks see (CartPole-mod hides the cart position, so skills cannot key on where the cart is).
+The evaluation needs three more: where the position lives (for travel metrics), where the
+pole angle lives and how far it may go (for the atlas). An env declares them in a
+:class:`EnvDescriptor` class attribute or property named ``hlsl_descriptor``; every other env
+gets :meth:`EnvDescriptor.generic`, which claims nothing it cannot know (all dimensions seen, no
+position, no angle), so no plot or metric ever mislabels a dimension of an unknown env.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+from gymnasium import spaces
+
+__all__ = ["EnvDescriptor", "EnvFactory", "env_descriptor"]
+
+#: a zero-argument callable that returns a new Gymnasium env instance
+EnvFactory = Callable[[], gym.Env]
+
+
+@dataclass(frozen=True)
+class EnvDescriptor:
+    """The facts HLSL and its evaluation use about an env.
+
+    :param network_obs_indices: observation dimensions the networks see, in order.
+    :param position_dim: observation (and state) dimension of a position whose change is the
+        "travel" of a skill, or None when the env has none (no travel metrics then).
+    :param angle_dim: observation dimension of a pole angle (drawn in the atlas), or None.
+    :param angle_limit: the angle, in radians, at which the episode ends (normalises the atlas),
+        or None when there is no limit.
+    """
+
+    network_obs_indices: tuple[int, ...]
+    position_dim: int | None = None
+    angle_dim: int | None = None
+    angle_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        indices = tuple(int(i) for i in self.network_obs_indices)
+        if not indices or any(i < 0 for i in indices) or len(set(indices)) != len(indices):
+            raise ValueError(
+                "network_obs_indices must be distinct non-negative observation indices, "
+                f"got {self.network_obs_indices!r}"
+            )
+        object.__setattr__(self, "network_obs_indices", indices)
+        for name in ("position_dim", "angle_dim"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 0):
+                raise ValueError(f"{name} must be None or a non-negative observation index, got {value!r}")
+        if self.angle_limit is not None and not self.angle_limit > 0:
+            raise ValueError(f"angle_limit must be None or > 0 radians, got {self.angle_limit!r}")
+
+    @classmethod
+    def generic(cls, obs_dim: int) -> EnvDescriptor:
+        """The safe default for an env that declares nothing: every dimension seen, nothing else claimed."""
+        return cls(network_obs_indices=tuple(range(int(obs_dim))))
+
+    def check(self, obs_dim: int) -> EnvDescriptor:
+        """Raise a clear error when an index does not exist in a ``obs_dim``-dimensional observation."""
+        named = {"network_obs_indices": max(self.network_obs_indices), "position_dim": self.position_dim,
+                 "angle_dim": self.angle_dim}
+        for name, index in named.items():
+            if index is not None and index >= obs_dim:
+                raise ValueError(
+                    f"the env's hlsl_descriptor.{name} refers to observation dimension {index}, but observations "
+                    f"have only {obs_dim} dimensions; fix the env's hlsl_descriptor"
+                )
+        return self
+
+
+def env_descriptor(env: Any) -> EnvDescriptor:
+    """The :class:`EnvDescriptor` of ``env``: an env id, a Gymnasium env (wrapped or not) or a ``BatchEnv``.
+
+    Looked up as ``hlsl_descriptor`` on the env, then on ``env.unwrapped`` (Gymnasium 1.x wrappers
+    do not forward attributes); an env that declares none gets :meth:`EnvDescriptor.generic`.
+    """
+    if isinstance(env, str):
+        probe = gym.make(env)
+        try:
+            return env_descriptor(probe)
+        finally:
+            probe.close()
+    obs_space = env.observation_space
+    if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+        raise TypeError(f"HLSL needs a 1-D Box observation space, got {obs_space!r}")
+    obs_dim = int(obs_space.shape[0])
+    for candidate in (env, getattr(env, "unwrapped", None)):
+        declared = getattr(candidate, "hlsl_descriptor", None)
+        if declared is None:
+            continue
+        if not isinstance(declared, EnvDescriptor):
+            raise TypeError(
+                f"{type(candidate).__name__}.hlsl_descriptor must be an sb3_hlsl.envs.EnvDescriptor, "
+                f"got {type(declared).__name__}"
+            )
+        return declared.check(obs_dim)
+    return EnvDescriptor.generic(obs_dim)

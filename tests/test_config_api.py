@@ -1,0 +1,131 @@
+"""HLSL's two configuration forms (objects and flat keywords), and the pinned weights of seeded runs."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+
+import numpy as np
+import pytest
+import torch
+from conftest import ONE_ITERATION_SCHEDULE, TINY, assert_same_weights, policy_weights, tiny_model
+
+from sb3_hlsl import HLSL, HierarchyConfig, TrainSettings
+from sb3_hlsl.hlsl.hlsl import HIERARCHY_FIELDS, SETTINGS_FIELDS
+from sb3_hlsl.training.schedule import QUICK_SETTINGS
+
+
+def weights_sha256(model: HLSL) -> str:
+    """sha256 over the policy's tensors, in key order (names and raw bytes)."""
+    digest = hashlib.sha256()
+    state = model.policy.state_dict()
+    for key in sorted(state):
+        digest.update(key.encode())
+        digest.update(state[key].detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
+# Weights of seeded quick-schedule runs, recorded with the code before the code-health refactor
+# (main at 26cfca9, torch 2.13.0+cpu, one thread). A refactor must not change what a seed trains;
+# a deliberate change of the algorithm or of float rounding updates these with a reason in the commit.
+PINNED_RUNS = {
+    "tiny": (
+        dict(TINY),
+        "afb876083de1c975d44baaa3ad906f0f9aa79c8e776a2b6b3bb2809c0e7d929f", 2693, 25,
+    ),
+    "quick": (
+        {"schedule": "quick", "seed": 0},
+        "fb16c763f08a962eb5cce14a746cf08c5d2b253a26ba851f9a421106c7983a05", 13179, 51,
+    ),
+    "quick-reference-bugs": (
+        {"schedule": "quick", "seed": 1, "fix_mask_padding": False, "fix_cap_edge_flips": False,
+         "fix_full_grid_draws": False, "fix_random_bootstrap_split": False, "skip_discarded_sampling": False},
+        "c10fab808edddcbfdd3374f31f6e1602b7dce9326dd39a66f4461dbf228d57df", 88645, 50,
+    ),
+}
+
+
+@pytest.mark.skipif(
+    not torch.__version__.startswith("2.13.0"), reason="the pinned checksums were recorded with torch 2.13.0 (CPU)"
+)
+@pytest.mark.parametrize("name", sorted(PINNED_RUNS))
+def test_seeded_quick_runs_train_the_pinned_weights(name: str) -> None:
+    kwargs, sha, env_steps, gradient_steps = PINNED_RUNS[name]
+    model = HLSL("CartPole-mod", **kwargs).learn()
+    assert (model.num_timesteps, model.trainer.gradient_steps) == (env_steps, gradient_steps)
+    assert weights_sha256(model) == sha
+
+
+def test_object_form_and_flat_form_build_the_same_model() -> None:
+    flat = tiny_model(schedule=ONE_ITERATION_SCHEDULE, n_levels=2, encoder_hidden=8, batch_size=4)
+    settings = TrainSettings(grid_points_per_dim=3, primitive_random_sequences=16, bootstrap_buffer=60, batch_size=4)
+    objects = HLSL(
+        "CartPole-mod", schedule=ONE_ITERATION_SCHEDULE, seed=0,
+        hierarchy=HierarchyConfig(n_levels=2, encoder_hidden=8), settings=settings,
+    )
+    assert objects.hierarchy_config == flat.hierarchy_config == HierarchyConfig(n_levels=2, encoder_hidden=8)
+    assert objects.train_settings == flat.train_settings == settings
+    assert objects.settings_kwargs == flat.settings_kwargs and objects.hierarchy_kwargs == flat.hierarchy_kwargs
+    assert_same_weights(policy_weights(objects.learn()), policy_weights(flat.learn()))
+
+
+def test_flat_keywords_are_exactly_the_dataclass_fields() -> None:
+    assert set(HIERARCHY_FIELDS) == {f.name for f in dataclasses.fields(HierarchyConfig)}
+    assert set(SETTINGS_FIELDS) == {f.name for f in dataclasses.fields(TrainSettings)}
+    assert not set(HIERARCHY_FIELDS) & set(SETTINGS_FIELDS)
+    doc = HLSL.__doc__ or ""
+    missing = [name for name in HIERARCHY_FIELDS + SETTINGS_FIELDS if f":param {name}:" not in doc]
+    assert not missing, f"HLSL's docstring does not document {missing}"
+
+
+def test_defaults_come_from_the_dataclasses_and_quick_from_its_preset() -> None:
+    default = HLSL("CartPole-mod", _init_setup_model=False)
+    assert default.hierarchy_kwargs == HierarchyConfig().to_dict()
+    assert default.settings_kwargs == TrainSettings().to_dict()
+    quick = HLSL("CartPole-mod", schedule="quick", _init_setup_model=False)
+    assert quick.settings_kwargs == TrainSettings(**QUICK_SETTINGS).to_dict()
+    # a flat keyword overrides the quick preset; an object is taken as given
+    assert HLSL("CartPole-mod", schedule="quick", grid_points_per_dim=3, _init_setup_model=False
+                ).settings_kwargs["grid_points_per_dim"] == 3
+    given = TrainSettings(batch_size=2)
+    assert HLSL("CartPole-mod", schedule="quick", settings=given, _init_setup_model=False
+                ).settings_kwargs == given.to_dict()
+
+
+def test_configuration_mistakes_are_clear_errors() -> None:
+    with pytest.raises(TypeError, match=r"unknown keyword argument\(s\) 'bach_size' \(did you mean 'batch_size'\?\)"):
+        HLSL("CartPole-mod", bach_size=4)
+    with pytest.raises(TypeError, match=r"TrainSettings given twice.*\['batch_size'\]"):
+        HLSL("CartPole-mod", settings=TrainSettings(), batch_size=4)
+    with pytest.raises(TypeError, match=r"HierarchyConfig given twice"):
+        HLSL("CartPole-mod", hierarchy=HierarchyConfig(), n_levels=2)
+    with pytest.raises(TypeError, match="expected a TrainSettings object, got dict"):
+        HLSL("CartPole-mod", settings={"batch_size": 4})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="batch_size must be a positive integer"):
+        HLSL("CartPole-mod", batch_size=0)
+    with pytest.raises(ValueError, match=r"HierarchyConfig\.n_levels must be a positive integer"):
+        HLSL("CartPole-mod", n_levels=0)
+
+
+def test_num_timesteps_is_the_trainers_count() -> None:
+    model = tiny_model(schedule=ONE_ITERATION_SCHEDULE)
+    assert model.num_timesteps == 0
+    model.learn()
+    assert model.num_timesteps == model.trainer.env_steps > 0
+    model.learn()  # a restart zeroes both (reset_num_timesteps=True)
+    assert model.num_timesteps == model.trainer.env_steps
+
+
+def test_predict_prior_draws_come_from_the_models_seed() -> None:
+    obs = np.zeros((3, 4), dtype=np.float32)
+
+    def prior_codes(seed: int) -> np.ndarray:
+        model = tiny_model(schedule=ONE_ITERATION_SCHEDULE, seed=seed)
+        np.random.seed(123)  # the global generator must not matter
+        _, (codes, _) = model.predict(obs)
+        return codes[:, -1]
+
+    first, again, other = prior_codes(5), prior_codes(5), prior_codes(6)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
+    assert len({tuple(row) for row in first}) == 3  # one fresh draw per env
