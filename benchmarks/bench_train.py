@@ -112,8 +112,7 @@ def main() -> None:
           f"env steps {trainer.env_steps:,}, "
           f"gradient steps {trainer.gradient_steps:,}", flush=True)
     if args.save:
-        model.num_timesteps = trainer.env_steps
-        model.save(args.save)
+        model.save(args.save)  # num_timesteps is the trainer's env_steps
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"seed": args.seed, "total_s": total, "env_steps": trainer.env_steps,

@@ -43,10 +43,11 @@ def main(argv: list[str] | None = None) -> pathlib.Path:
     torch.set_num_threads(args.threads)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    grid = {} if args.grid_points is None else {"grid_points_per_dim": args.grid_points}  # None: the schedule's
     model = HLSL(
         args.env,
         schedule=args.schedule,
-        grid_points_per_dim=args.grid_points,
+        **grid,
         checkpoint_dir=out / "checkpoints",
         tensorboard_log=None if args.no_tensorboard else str(out / "tb"),
         verbose=args.verbose,

@@ -4,7 +4,7 @@ Importing the package registers the ``CartPole-mod`` and ``CartPole-mod-eval`` e
 """
 
 from sb3_hlsl import envs  # noqa: F401  (registers the environments)
-from sb3_hlsl.envs import BatchCartPoleMod, CartPoleModEnv, make_batch_env
+from sb3_hlsl.envs import BatchCartPoleMod, CartPoleModEnv, EnvDescriptor, make_batch_env
 from sb3_hlsl.hlsl import HLSL, HLSLPolicy, MlpPolicy, TrainingDivergedError
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.training.schedule import Phase, build_schedule, default_schedule, quick_schedule
@@ -16,6 +16,7 @@ __all__ = [
     "HLSL",
     "BatchCartPoleMod",
     "CartPoleModEnv",
+    "EnvDescriptor",
     "HLSLPolicy",
     "HierarchyConfig",
     "MlpPolicy",

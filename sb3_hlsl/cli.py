@@ -34,6 +34,12 @@ import zipfile
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
+from sb3_hlsl.evaluation.atlas import DEFAULT_ATLAS_POINTS
+from sb3_hlsl.model.config import HierarchyConfig
+from sb3_hlsl.training.diagnostics import DEFAULT_GRID_POINTS
+from sb3_hlsl.training.schedule import QUICK_SETTINGS
+from sb3_hlsl.training.settings import TrainSettings
+
 __all__ = ["CLIError", "build_parser", "main"]
 
 PROG = "sb3-hlsl"
@@ -91,8 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--env", default=None, help=f"Gymnasium env id (default {DEFAULT_ENV}; on --resume: the run's)")
     train.add_argument("--seed", type=int, default=None, help="random seed (default 0; on --resume: the run's)")
     train.add_argument("--out", default=None, help="run folder (default runs/hlsl-<env>-seed<seed>)")
-    train.add_argument("--levels", type=_positive, default=3,
-                       help="number of skill levels (default 3; on --resume: the run's)")
+    train.add_argument("--levels", type=_positive, default=HierarchyConfig().n_levels,
+                       help="number of skill levels (default %(default)s; on --resume: the run's)")
     train.add_argument("--schedule", choices=("default", "quick"), default="default",
                        help="'default': the reference schedule (19 phases for 3 levels; long); 'quick': one "
                        "short iteration per phase (a minute: smoke tests and demos). On --resume: the run's")
@@ -104,11 +110,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="no progress bar; print one line per training iteration instead")
     adv = train.add_argument_group("advanced (small values make fast smoke runs)")
     adv.add_argument("--grid-points", type=_positive, default=None,
-                     help="training grid points per latent dimension (default 20; quick schedule 5)")
-    adv.add_argument("--report-grid", type=_positive, default=20,
-                     help="metrics grid points per latent dimension of the final report (default 20)")
-    adv.add_argument("--atlas-grid", type=_positive, default=7,
-                     help="atlas grid points per latent dimension (default 7)")
+                     help=f"training grid points per latent dimension (default {TrainSettings().grid_points_per_dim}; "
+                     f"quick schedule {QUICK_SETTINGS['grid_points_per_dim']})")
+    adv.add_argument("--report-grid", type=_positive, default=DEFAULT_GRID_POINTS,
+                     help="metrics grid points per latent dimension of the final report (default %(default)s)")
+    adv.add_argument("--atlas-grid", type=_positive, default=DEFAULT_ATLAS_POINTS,
+                     help="atlas grid points per latent dimension (default %(default)s)")
     adv.add_argument("--no-report", action="store_true", help="skip the report at the end")
     train.set_defaults(handler=_cmd_train)
 
@@ -120,9 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     report.add_argument("model", metavar="MODEL.zip", help="an HLSL model zip (or a run folder holding model.zip)")
     report.add_argument("--out", default=None, help="output folder (default: the model's folder)")
-    report.add_argument("--grid", type=_positive, default=20, help="grid points per latent dimension (default 20)")
-    report.add_argument("--atlas-grid", type=_positive, default=7,
-                        help="atlas grid points per latent dimension (default 7)")
+    report.add_argument("--grid", type=_positive, default=DEFAULT_GRID_POINTS,
+                        help="grid points per latent dimension (default %(default)s)")
+    report.add_argument("--atlas-grid", type=_positive, default=DEFAULT_ATLAS_POINTS,
+                        help="atlas grid points per latent dimension (default %(default)s)")
     report.add_argument("--env", default=None,
                         help=f"env to measure in (default: the run's env from run.json, else {DEFAULT_ENV})")
     report.add_argument("--seed", type=int, default=0, help="reset seed of the rollouts (default 0)")

@@ -172,3 +172,26 @@ def test_skill_video_tiles_show_a_cart_each(tmp_path, monkeypatch):
             tile = frame[y0 : y0 + tile_h, x0 : x0 + tile_w]
             dark = (tile.max(axis=-1) < 70).sum()  # the black cart (red-tinted once fallen); the track is grey
             assert dark > 30, f"no cart in tile ({r}, {c})"
+
+
+def test_an_env_without_position_or_angle_gets_no_curves_and_no_travel() -> None:
+    """Gymnasium's CartPole declares no descriptor: nothing is drawn or measured as 'cart position'."""
+    from sb3_hlsl.envs import EnvDescriptor, make_batch_env
+    from sb3_hlsl.training.diagnostics import skill_metrics
+
+    model = tiny_hierarchy()
+    generic = atlas_rollouts(model, 2, "CartPole-v1", points_per_dim=2, seed=0)
+    assert generic.x is None and generic.theta is None and generic.angle_limit is None
+    declared = atlas_rollouts(model, 2, BatchCartPoleMod(4, seed=0), points_per_dim=2)
+    assert declared.x is not None and declared.theta is not None
+    assert declared.angle_limit == pytest.approx(np.pi / 4)
+    grid = latent_grid(2, 2)
+    metrics = skill_metrics(model, 2, make_batch_env("CartPole-v1", 4, seed=0), grid)
+    assert metrics.travel_range is None and "travel_range" not in metrics.to_dict()
+    # the same env with a descriptor passed in measures travel along the declared dimension
+    told = skill_metrics(model, 2, make_batch_env("CartPole-v1", 4, seed=0), grid,
+                         descriptor=EnvDescriptor((1, 2, 3), position_dim=0))
+    assert told.travel_range is not None and told.travel_range >= 0
+    if importlib.util.find_spec("matplotlib") is not None:
+        image = skill_atlas_image(generic)
+        assert image.ndim == 3 and image.shape[2] == 3

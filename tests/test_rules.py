@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.sampling.filtering import argmax_share_cap, percentile_filter, ratio_rule
 from sb3_hlsl.sampling.repulsion import (
     REPULSION_RANKS,
@@ -33,6 +34,11 @@ from sb3_hlsl.training.loss import (
     kl_standard_normal,
     loss_position_weights,
 )
+from sb3_hlsl.training.settings import TrainSettings
+
+#: the paper's values, from their one home
+PAPER, ARCH = TrainSettings(), HierarchyConfig()
+PAIRS, BUFFER = ARCH.primitive_pairs, PAPER.bootstrap_buffer  # 20 pairs per sample, a 600-step buffer
 
 PHI_INV_001 = -2.3263478740408408  # Phi^-1(0.01)
 PHI_INV_Q1 = -1.5416531815752201  # Phi^-1(0.01 + 0.98 / 19), the second percentile
@@ -43,7 +49,7 @@ PHI_INV_Q1 = -1.5416531815752201  # Phi^-1(0.01 + 0.98 / 19), the second percent
 
 
 def test_latent_grid_values_and_row_major_order():
-    grid = latent_grid()
+    grid = latent_grid(PAPER.grid_points_per_dim, ARCH.latent_dim)
     assert grid.shape == (400, 2)
     assert grid.dtype == np.float32
     np.testing.assert_allclose(grid[0], [PHI_INV_001, PHI_INV_001], rtol=1e-6)
@@ -363,14 +369,14 @@ def test_confidence_band_mask_all_tied():
 
 def test_edge_flip_mask_with_and_without_cap():
     n_edge = np.array([0, 6, 24])
-    capped = edge_flip_mask(n_edge)
+    capped = edge_flip_mask(n_edge, PAIRS)
     assert capped.shape == (3, 20)
     np.testing.assert_array_equal(capped.sum(axis=1), [0, 6, 10])
     assert capped[1, :6].all() and not capped[1, 6:].any()
     assert capped[2, :10].all() and not capped[2, 10:].any()
-    ref = edge_flip_mask(n_edge, cap=None)  # bug b: all 20 flipped with >= 10 falls
+    ref = edge_flip_mask(n_edge, PAIRS, cap=None)  # bug b: all 20 flipped with >= 10 falls
     np.testing.assert_array_equal(ref.sum(axis=1), [0, 6, 20])
-    np.testing.assert_array_equal(edge_flip_mask(np.array([12]), cap=None)[0], np.arange(20) < 12)
+    np.testing.assert_array_equal(edge_flip_mask(np.array([12]), PAIRS, cap=None)[0], np.arange(20) < 12)
 
 
 def test_flip_actions_two_actions():
@@ -399,7 +405,7 @@ def test_flip_actions_many_actions_uniform_over_others():
 
 
 def test_bootstrap_positions_no_ends():
-    positions, n_edge = bootstrap_positions([np.array([], dtype=np.int64)], rng=np.random.default_rng(7))
+    positions, n_edge = bootstrap_positions([np.array([], dtype=np.int64)], BUFFER, rng=np.random.default_rng(7))
     assert positions.shape == (1, 20) and positions.dtype == np.int64
     np.testing.assert_array_equal(n_edge, [0])
     ref = np.random.default_rng(7)
@@ -407,13 +413,13 @@ def test_bootstrap_positions_no_ends():
     random_slots = ref.integers(0, 600, size=10)
     np.testing.assert_array_equal(positions[0, :10], padding)
     np.testing.assert_array_equal(positions[0, 10:], random_slots)
-    assert not edge_flip_mask(n_edge).any()
+    assert not edge_flip_mask(n_edge, PAIRS).any()
 
 
 def test_bootstrap_positions_three_and_twelve_ends():
     ends3 = np.array([3, 100, 599])
     ends12 = np.arange(10, 130, 10)  # 10, 20, ..., 120
-    positions, n_edge = bootstrap_positions([ends3, ends12], rng=np.random.default_rng(3))
+    positions, n_edge = bootstrap_positions([ends3, ends12], BUFFER, rng=np.random.default_rng(3))
     assert positions.shape == (2, 20)
     np.testing.assert_array_equal(n_edge, [6, 24])
     # 3 ends: [max(E-7,0), max(E-1,0)] = [0, 2], [93, 99], [592, 598], then 4 random padding slots
@@ -426,14 +432,14 @@ def test_bootstrap_positions_three_and_twelve_ends():
     np.testing.assert_array_equal(positions[1, :10], [3, 9, 13, 19, 23, 29, 33, 39, 43, 49])
     assert ((positions >= 0) & (positions < 600)).all()
     # capped edge flips cover exactly the real edge slots; the reference flips all 20
-    mask = edge_flip_mask(n_edge)
+    mask = edge_flip_mask(n_edge, PAIRS)
     np.testing.assert_array_equal(mask.sum(axis=1), [6, 10])
-    assert edge_flip_mask(n_edge, cap=None)[1].all()
+    assert edge_flip_mask(n_edge, PAIRS, cap=None)[1].all()
 
 
 def test_bootstrap_positions_rejects_out_of_buffer_end():
     with pytest.raises(ValueError):
-        bootstrap_positions([np.array([600])], rng=np.random.default_rng(0))
+        bootstrap_positions([np.array([600])], BUFFER, rng=np.random.default_rng(0))
 
 
 # --------------------------------------------------------------------------------------------
@@ -461,7 +467,7 @@ def test_beta_schedule_modes():
     assert BetaSchedule("const")(12345) == 1.0
     assert BetaSchedule("const", target=0.5)(3) == 0.5
     # 17 samples, batch 8 -> 3 batches; 5 epochs -> 15 steps
-    s = BetaSchedule.for_training(17, epochs=5)
+    s = BetaSchedule.for_training(17, epochs=5, batch_size=PAPER.batch_size)
     assert s.total_steps == 15
     assert math.isclose(s(7), 1 / (1 + math.exp(-12 / 15 * (7 - 7.5))))
     with pytest.raises(ValueError):
@@ -471,10 +477,10 @@ def test_beta_schedule_modes():
 
 
 def test_n_batches():
-    assert n_batches(16) == 2
-    assert n_batches(17) == 3
-    assert n_batches(1) == 1
-    assert n_batches(0) == 0
+    assert n_batches(16, 8) == 2
+    assert n_batches(17, 8) == 3
+    assert n_batches(1, 8) == 1
+    assert n_batches(0, 8) == 0
     assert n_batches(10, batch_size=3) == 4
 
 
@@ -492,7 +498,7 @@ def test_default_tail_length():
 
 
 def test_position_weights_primitive_level():
-    normal, tail = loss_position_weights(None, 20, 0)
+    normal, tail = loss_position_weights(None, 20, 0, True)
     assert normal.shape == (1, 20) and tail.shape == (1, 20)
     assert (normal == 1).all() and (tail == 0).all()
 
@@ -500,7 +506,7 @@ def test_position_weights_primitive_level():
 def test_position_weights_tail_positions():
     # horizon 10, tail 3
     lengths = torch.tensor([6, 10, 2, 1])
-    normal, tail = loss_position_weights(lengths, 10, 3)
+    normal, tail = loss_position_weights(lengths, 10, 3, True)
     assert normal.shape == (4, 10) and normal.dtype == torch.float32
     expected_normal = torch.tensor(
         [
@@ -533,19 +539,19 @@ def test_position_weights_padding_bug_a_mode():
     torch.testing.assert_close(normal[2], torch.tensor([0] + [1] * 9, dtype=torch.float32))
     torch.testing.assert_close(tail[0], torch.tensor([0, 0, 0, 1, 1, 1, 0, 0, 0, 0], dtype=torch.float32))
     # masked mode: padded positions carry no weight at all
-    n_m, t_m = loss_position_weights(lengths, 10, 3)
+    n_m, t_m = loss_position_weights(lengths, 10, 3, True)
     assert ((n_m + t_m)[0, 6:] == 0).all()
     assert ((n_m + t_m)[2, 1:] == 0).all()
     assert ((normal + tail) <= 1).all()
 
 
 def test_position_weights_level_sizes():
-    normal, tail = loss_position_weights(torch.tensor([100, 490]), 490, default_tail_length(3))
+    normal, tail = loss_position_weights(torch.tensor([100, 490]), 490, default_tail_length(3), True)
     assert tail[0].sum() == 25 and tail[0, 75:100].all()
     assert normal[0].sum() == 75
     assert tail[1].sum() == 0 and normal[1].sum() == 490
     with pytest.raises(ValueError):
-        loss_position_weights(torch.tensor([71]), 70, 7)
+        loss_position_weights(torch.tensor([71]), 70, 7, True)
 
 
 def test_elbo_loss_hand_example():
@@ -572,7 +578,7 @@ def test_elbo_loss_hand_example():
 
 def test_elbo_loss_broadcast_primitive_weights_and_certain_actions():
     log_prob = torch.zeros(4, 20)  # p = 1 everywhere
-    normal, tail = loss_position_weights(None, 20, 0)
+    normal, tail = loss_position_weights(None, 20, 0, True)
     terms = elbo_loss(log_prob, normal, tail, torch.zeros(4), beta=1.0)
     assert math.isclose(terms.total.item(), -80 * math.log(1 + 1e-6), rel_tol=1e-9)
     # a fully confident wrong tail label stays finite: -log(1e-6)

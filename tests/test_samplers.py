@@ -28,6 +28,11 @@ from sb3_hlsl.sampling.primitive import (
 )
 from sb3_hlsl.sampling.repulsion import REPULSION_RANKS, confidence_band_mask
 from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.training.settings import TrainSettings
+
+PAPER = TrainSettings()
+#: the non-bootstrap sampler's (rounds, block): the paper's 20 rounds of 5 + 5 steps
+ROUNDS = (PAPER.primitive_rounds, PAPER.primitive_block)
 
 torch.set_num_threads(1)
 
@@ -72,7 +77,7 @@ def test_nonbootstrap_pairs_layout_and_labels(models, grid, n_sets):
     hierarchy, _ = models
     skills = grid[:6]
     n = len(skills)
-    batch, steps = nonbootstrap_pairs(hierarchy, skills, grid, n_sets, env_factory(), np.random.default_rng(0))
+    batch, steps = nonbootstrap_pairs(hierarchy, skills, grid, n_sets, env_factory(), np.random.default_rng(0), *ROUNDS)
     b = n_sets * n
     assert batch.observations.shape == (b, 20, 4)
     assert batch.actions.shape == (b, 20) and batch.probs.shape == (b, 20, 2)
@@ -101,7 +106,7 @@ def test_nonbootstrap_pairs_replay_matches_spec(models, grid):
     skills, filler = grid[[0, 5, 10, 15]], grid[[6]]
     n_sets = 2
     batch, _ = nonbootstrap_pairs(
-        hierarchy, skills, filler, n_sets, lambda n: BatchCartPoleMod(n, seed=7), np.random.default_rng(3)
+        hierarchy, skills, filler, n_sets, lambda n: BatchCartPoleMod(n, seed=7), np.random.default_rng(3), *ROUNDS
     )
     z = skills.repeat(n_sets, 1)
     b = len(z)
@@ -254,6 +259,7 @@ def test_bootstrap_pairs_level2_bootstrap_uses_only_level2(models, grid, monkeyp
         np.random.default_rng(1),
         torch.Generator().manual_seed(1),
         buffer_len=40,
+        level2_share=PAPER.bootstrap_level2_share,
     )
     assert {level for _, level, _, _ in recorder.calls} == {2}
     assert len(recorder.calls[0][2]) == 10 and len(batch) == 10

@@ -335,22 +335,22 @@ def test_keyboard_interrupt_in_an_iteration(trained_weights, tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)  # without checkpoint_dir the run is saved to the cwd
     recorder = RecorderCallback()
     model = tiny_model()
-    original = model.trainer.run_iteration
+    original = model.trainer._train
     calls = {"n": 0}
 
-    def run_iteration(hooks=None):
+    def train(*args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 3:
-            original(hooks)  # part of the work happened: it must be rolled back
+        stats = original(*args, **kwargs)
+        if calls["n"] == 3:  # the 3rd iteration sampled and trained, then Ctrl-C: it must be rolled back
             raise KeyboardInterrupt
-        return original(hooks)
+        return stats
 
-    monkeypatch.setattr(model.trainer, "run_iteration", run_iteration)
+    monkeypatch.setattr(model.trainer, "_train", train)
     with pytest.raises(KeyboardInterrupt):
         model.learn(callback=recorder)
     path = tmp_path / "hlsl_interrupted.zip"
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]
-    assert recorder.n_calls == 3  # the 3rd iteration's callback ran, but it was not finished
+    assert recorder.n_calls == 2  # the 3rd iteration never reached its safe point
     interrupted = HLSL.load(path)
     assert_same_weights(policy_weights(interrupted), recorder.weights[1])
     assert position(interrupted) == recorder.positions[1]

@@ -1,4 +1,4 @@
-"""The schedule (spec section 3) and the schedule engine HLSLTrainer (spec section 4) end to end.
+"""The schedule (docs/algorithm.md, section 4) and the schedule engine HLSLTrainer (section 3) end to end.
 
 Runs use tiny grids, few random sequences and one or two epochs, so a whole 3-level schedule
 takes a few seconds on CartPole-mod; the assertions are about what the engine does (which
@@ -36,7 +36,7 @@ torch.set_num_threads(1)
 
 PS, CS = "phase_start", "cycle_start"
 
-#: spec section 3, by hand: (level, C, L, bootstrap, consolidate, old model, beta const)
+#: docs/algorithm.md, section 4, by hand: (level, C, L, bootstrap, consolidate, old model, beta const)
 REFERENCE_TABLE = [
     (1, 7, 5, None, False, PS, False),  # 1  primitive, fresh model
     (2, 4, 3, None, False, PS, False),  # 2  h2
@@ -362,7 +362,10 @@ def rich_run():
 
 
 def test_rich_run_sampler_wiring(rich_run):
-    """Which sampler ran in which iteration, with which sets, variants and old model (spec 4.2 - 4.4)."""
+    """Which sampler ran in which iteration, with which sets, variants and old model.
+
+    docs/algorithm.md, sections 3.2 and 4.
+    """
     trainer, calls = rich_run.trainer, rich_run.calls
     n_sel = {(r.phase_index, r.iteration): r.n_selected for r in rich_run.hooks.records}
     R, W2 = FROM_RESET, StartVariant(2, None)

@@ -264,7 +264,7 @@ def make_batch_env(
     """A ``BatchEnv`` of ``num_envs`` copies of ``env``.
 
     ``time_limit=False`` drops the ``TimeLimit`` of the CartPole-mod fast path: HLSL's training
-    rollouts restart from set states and never need the episode cap (spec 1.1), and a 4-level
+    rollouts restart from set states and never need the episode cap (docs/algorithm.md, section 0.1), and a 4-level
     skill (3430 steps) is longer than CartPole-mod's 1000-step limit.
 
     CartPole-mod (a :class:`CartPoleModEnv`, possibly wrapped, or an id that makes one) gets the

@@ -41,7 +41,7 @@ __all__ = ["DEFAULT_VIDEO_POINTS", "EVAL_ENV_ID", "VideoResult", "default_steps"
 
 #: skills per latent dimension in a video (5 x 5 = 25 tiles)
 DEFAULT_VIDEO_POINTS = 5
-#: the env videos are rendered in (spec 1.2)
+#: the env videos are rendered in (docs/algorithm.md, section 0.2)
 EVAL_ENV_ID = "CartPole-mod-eval"
 #: height of the label strip above each tile, and the gap between tiles (pixels)
 LABEL_HEIGHT = 34
@@ -189,9 +189,7 @@ def skill_video(
             top_steps = math.ceil(steps / hierarchy.sub_skill_period(level))
             batch, _ = rollout(hierarchy, level, codes, batch_env, n_top_steps=top_steps)
     finally:
-        close = getattr(batch_env, "close", None)
-        if callable(close):
-            close()
+        batch_env.close()
     obs = batch.observations.numpy()[:, :steps].astype(np.float64)  # (N, steps, S)
     lengths = np.minimum(batch.lengths.numpy(), steps)
     final = np.asarray(batch.final_states, dtype=np.float64)  # (N, S): where each copy stopped

@@ -271,7 +271,8 @@ class HLSL(BaseAlgorithm):
         if progress_bar:
             callback = CallbackList([callback, HLSLProgressBar(budget_end)])
             callback.init_callback(self)
-        callback.on_training_start(locals(), globals())
+        # What SB3's own algorithms hand their callbacks at training start (they pass locals()).
+        callback.on_training_start({"self": self, "total_timesteps": total_timesteps, "callback": callback}, globals())
         self._log_hparams()
         self._snapshot()
         try:

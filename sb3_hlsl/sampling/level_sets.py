@@ -1,4 +1,4 @@
-"""Trajectory sets of a level >= 2 iteration (spec 4.3, 4.4), all in ONE batched rollout.
+"""Trajectory sets of a level >= 2 iteration (docs/algorithm.md, sections 3.2 and 4), all in ONE batched rollout.
 
 Per start variant (from reset, or after a warm-up by an old model) an iteration needs one argmax
 set and, when annealing, three repulsion sets of the selected skills. The warm-ups run first

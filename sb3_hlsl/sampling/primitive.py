@@ -69,8 +69,8 @@ def nonbootstrap_pairs(
     n_sets: int,
     env_factory: BatchEnvFactory,
     rng: np.random.Generator,
-    n_rounds: int = 20,
-    block: int = 5,
+    n_rounds: int,
+    block: int,
 ) -> tuple[TrajectoryBatch, int]:
     """Non-bootstrap sampler: per skill z*, rounds of [``block`` steps of z*, ``block`` of a filler].
 
@@ -104,8 +104,8 @@ def bootstrap_pairs(
     rng: np.random.Generator,
     generator: torch.Generator,
     *,
-    buffer_len: int = 600,
-    level2_share: float = 0.4,
+    buffer_len: int,
+    level2_share: float,
     random_split: bool = True,
     code_pool_size: int | None = None,
 ) -> tuple[TrajectoryBatch, int, np.ndarray]:

@@ -68,7 +68,7 @@ def confidence_band_mask(
 
 def edge_flip_mask(
     n_edge_positions: np.ndarray,
-    n_pairs: int = 20,
+    n_pairs: int,
     cap: int | None = 10,
 ) -> np.ndarray:
     """Slots flipped because they hold edge (pre-fall) positions in the bootstrap sampler.
@@ -122,7 +122,7 @@ def flip_actions(
 
 def bootstrap_positions(
     end_positions: Sequence[np.ndarray],
-    buffer_len: int = 600,
+    buffer_len: int,
     n_edge_slots: int = 10,
     n_random_slots: int = 10,
     *,

@@ -35,8 +35,8 @@ __all__ = [
 
 
 def latent_grid(
-    points_per_dim: int = 20,
-    latent_dim: int = 2,
+    points_per_dim: int,
+    latent_dim: int,
     low: float = 0.01,
     high: float = 0.99,
 ) -> np.ndarray:

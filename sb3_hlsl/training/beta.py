@@ -30,7 +30,7 @@ def as_beta_mode(value: object) -> BetaMode:
     raise ValueError(f"beta mode must be 'logistic' or 'const', got {value!r}")
 
 
-def n_batches(n_samples: int, batch_size: int = 8) -> int:
+def n_batches(n_samples: int, batch_size: int) -> int:
     """Batches per epoch, ``ceil(n_samples / batch_size)`` (the last batch may be smaller)."""
     if batch_size <= 0:
         raise ValueError(f"batch_size must be positive, got {batch_size}")
@@ -91,7 +91,8 @@ class BetaSchedule:
         n_samples: int,
         epochs: int,
         mode: BetaMode = "logistic",
-        batch_size: int = 8,
+        *,
+        batch_size: int,
         target: float = 1.0,
     ) -> BetaSchedule:
         """Schedule of one training call over ``n_samples`` sequences for ``epochs`` epochs."""

@@ -55,7 +55,7 @@ def loss_position_weights(
     lengths: Tensor | None,
     horizon: int,
     tail_length: int,
-    mask_padding: bool = True,
+    mask_padding: bool,
     *,
     device: torch.device | str | None = None,
 ) -> tuple[Tensor, Tensor]:

@@ -87,7 +87,7 @@ def build_schedule(
     primitive; level 2; ``n_level2_cycles`` x [primitive bootstrapped on level 2, level 2]; then for
     every new top level k >= 3: level k, and ``n_cycles`` full cycles [primitive, levels 2..k-1,
     level k], all lower levels bootstrapped on level k. Cycles 0-1 anneal, later ones are short and
-    constant (spec section 3). ``build_schedule(3)`` is the reference's 19 phases.
+    constant (docs/algorithm.md, section 4). ``build_schedule(3)`` is the reference's 19 phases.
     """
     if n_levels < 1:
         raise ValueError(f"n_levels must be >= 1, got {n_levels}")

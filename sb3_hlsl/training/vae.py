@@ -1,4 +1,4 @@
-"""One training call of a level's VAE on a data set (spec 4.6 - 4.8): epochs of minibatch ELBO steps."""
+"""One training call of a level's VAE on a data set (docs/algorithm.md, section 3.4): epochs of minibatch ELBO steps."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def elbo_terms(
     level: int,
     batch: TrajectoryBatch,
     eps: Tensor,
-    mask_padding: bool = True,
+    mask_padding: bool,
     beta: float = 1.0,
 ):
     """Encode, reparameterise with ``eps`` (B, latent), decode teacher-forced: the ELBO terms of ``batch``."""
