@@ -135,10 +135,13 @@ class HLSL(BaseAlgorithm):
         _check_env_spaces(env)
         quick = isinstance(schedule, str) and schedule == "quick"
         hierarchy_config, train_settings = resolve_configs(hierarchy, settings, kwargs, quick)
-        # Saved in the zip as plain dicts (JSON, readable without this package); the objects are
-        # rebuilt from them in _setup_model, also after a load.
+        # Saved in the zip as plain dicts (JSON, readable without this package); a loaded model
+        # rebuilds its TrainSettings from them in _setup_model, a new one uses this object.
         self.hierarchy_kwargs: dict[str, Any] = hierarchy_config.to_dict()
         self.settings_kwargs: dict[str, Any] = train_settings.to_dict()
+        # Only for a model set up here: SB3's load builds a bare model (_init_setup_model=False) and
+        # overwrites the dicts afterwards, so its settings must come from them.
+        self._new_settings: TrainSettings | None = train_settings if _init_setup_model else None
         self.schedule = resolve_schedule(schedule, hierarchy_config.n_levels, n_cycles, n_level2_cycles)
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
@@ -192,7 +195,7 @@ class HLSL(BaseAlgorithm):
         )
         self.policy = self.policy.to(self.device)
         self.policy.seed_prior(self.seed)
-        settings = TrainSettings(**self.settings_kwargs)
+        settings = self.__dict__.pop("_new_settings", None) or TrainSettings(**self.settings_kwargs)
         self.settings_kwargs = settings.to_dict()  # canonical types (a loaded zip gives lists for tuples)
         self.trainer = HLSLTrainer(self.policy.hierarchy, self._env_template(), self.schedule, settings, seed=self.seed)
 
@@ -231,7 +234,7 @@ class HLSL(BaseAlgorithm):
         return ["policy", "trainer"], []
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_safe_state"]
+        return [*super()._excluded_save_params(), "_safe_state", "_new_settings"]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         _check_env_spaces(env)
