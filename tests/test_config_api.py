@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 import torch
 from conftest import ONE_ITERATION_SCHEDULE, TINY, assert_same_weights, policy_weights, tiny_model
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_hlsl import HLSL, HierarchyConfig, TrainSettings
 from sb3_hlsl.hlsl.hlsl import HIERARCHY_FIELDS, SETTINGS_FIELDS
+from sb3_hlsl.model import lstm
 from sb3_hlsl.training.schedule import QUICK_SETTINGS
 
 
@@ -25,28 +27,56 @@ def weights_sha256(model: HLSL) -> str:
     return digest.hexdigest()
 
 
-# Weights of seeded quick-schedule runs, recorded with the code before the code-health refactor
-# (main at 26cfca9, torch 2.13.0+cpu, one thread). A refactor must not change what a seed trains;
-# a deliberate change of the algorithm or of float rounding updates these with a reason in the commit.
+#: a schedule that reaches every code path of the engine in seconds: annealed iterations with
+#: repulsion sets and the ratio rule, bootstrapped levels, warm-up start variants, cycles with the
+#: cycle-start old model, and consolidation phases
+RICH_SCHEDULE = [
+    {"level": 1, "iterations": 3, "annealed_iterations": 2, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 2, "iterations": 3, "annealed_iterations": 2, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 1, "iterations": 2, "annealed_iterations": 1, "bootstrap": 2, "initial_epochs": 1, "const_epochs": 1,
+     "cycle": 0},
+    {"level": 2, "iterations": 2, "annealed_iterations": 1, "initial_epochs": 1, "const_epochs": 1, "cycle": 0},
+    {"level": 3, "iterations": 3, "annealed_iterations": 2, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 1, "iterations": 2, "annealed_iterations": 1, "bootstrap": 3, "initial_epochs": 1, "const_epochs": 1,
+     "cycle": 2},
+    {"level": 2, "iterations": 2, "annealed_iterations": 1, "bootstrap": 3, "old_model": "cycle_start",
+     "consolidate": True, "initial_epochs": 1, "const_epochs": 1, "cycle": 2},
+    {"level": 3, "iterations": 2, "annealed_iterations": 1, "consolidate": True, "initial_epochs": 1,
+     "const_epochs": 1, "cycle": 2},
+]
+_RICH = {"schedule": RICH_SCHEDULE, "grid_points_per_dim": 4, "primitive_random_sequences": 16, "bootstrap_buffer": 60,
+         "seed": 0}
+_REFERENCE_BUGS = {"fix_mask_padding": False, "fix_cap_edge_flips": False, "fix_full_grid_draws": False,
+                   "fix_random_bootstrap_split": False, "skip_discarded_sampling": False}
+
+# Weights of seeded runs, pinned so that a refactor cannot change what a seed trains. History:
+# - the code-health refactor (issue 10) kept every one of these bit-exact against main at 26cfca9;
+# - the training-speed work (issue 11: the fused C++ LSTM recurrence, fused Adam) changed float
+#   rounding, so the values were re-recorded then (same env and gradient step counts).
+# A deliberate change of the algorithm or of float rounding updates them, with the reason in the commit.
 PINNED_RUNS = {
     "tiny": (
         dict(TINY),
-        "afb876083de1c975d44baaa3ad906f0f9aa79c8e776a2b6b3bb2809c0e7d929f", 2693, 25,
+        "6e7cf7350904a1941befd4ed17802a22aff02eb79e8bcf8851ffccec2d584a86", 2693, 25,
     ),
     "quick": (
         {"schedule": "quick", "seed": 0},
-        "fb16c763f08a962eb5cce14a746cf08c5d2b253a26ba851f9a421106c7983a05", 13179, 51,
+        "1fc2fe6543db44efb072102a8f5043c5729bffdf0a8914ce19abee804f17ba0b", 13179, 51,
     ),
     "quick-reference-bugs": (
-        {"schedule": "quick", "seed": 1, "fix_mask_padding": False, "fix_cap_edge_flips": False,
-         "fix_full_grid_draws": False, "fix_random_bootstrap_split": False, "skip_discarded_sampling": False},
-        "c10fab808edddcbfdd3374f31f6e1602b7dce9326dd39a66f4461dbf228d57df", 88645, 50,
+        {"schedule": "quick", "seed": 1, **_REFERENCE_BUGS},
+        "0120e981ab1ce34ebe0773732cb833792f6749331abc06a3cf30b85563a13496", 88645, 50,
+    ),
+    "rich": (_RICH, "c5042121ff7d7abe0345d54ec247d1d4b8f2e519f7483e480ac855276675bd24", 66343, 271),
+    "rich-reference-bugs": (
+        {**_RICH, **_REFERENCE_BUGS}, "093b1a8551095a410d34cb07264536b15c7e5a80ff764176132d4a1d08f616f6", 104916, 298,
     ),
 }
 
 
 @pytest.mark.skipif(
-    not torch.__version__.startswith("2.13.0"), reason="the pinned checksums were recorded with torch 2.13.0 (CPU)"
+    not torch.__version__.startswith("2.13.0") or lstm.lstm_backend() != "cpp" or lstm.cpp_extension() is None,
+    reason="the pinned checksums were recorded with torch 2.13.0 (CPU) and the C++ LSTM backend",
 )
 @pytest.mark.parametrize("name", sorted(PINNED_RUNS))
 def test_seeded_quick_runs_train_the_pinned_weights(name: str) -> None:
@@ -129,3 +159,47 @@ def test_predict_prior_draws_come_from_the_models_seed() -> None:
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first, other)
     assert len({tuple(row) for row in first}) == 3  # one fresh draw per env
+
+
+class ThreadProbe(BaseCallback):
+    """Records torch's thread count inside training; optionally raises to test the restore on error."""
+
+    def __init__(self, fail: bool = False) -> None:
+        super().__init__()
+        self.fail = fail
+        self.seen: list[int] = []
+
+    def _on_step(self) -> bool:
+        self.seen.append(torch.get_num_threads())
+        if self.fail:
+            raise RuntimeError("probe failure")
+        return True
+
+
+def test_learn_owns_the_thread_count_and_restores_the_callers() -> None:
+    caller = torch.get_num_threads()
+    other = 2 if caller != 2 else 3
+    try:
+        torch.set_num_threads(other)
+        probe = ThreadProbe()
+        tiny_model(schedule=ONE_ITERATION_SCHEDULE).learn(callback=probe)  # n_threads=1 by default
+        assert probe.seen == [1] and torch.get_num_threads() == other
+        failing = ThreadProbe(fail=True)
+        with pytest.raises(RuntimeError, match="probe failure"):
+            tiny_model(schedule=ONE_ITERATION_SCHEDULE, n_threads=2).learn(callback=failing)
+        assert failing.seen == [2] and torch.get_num_threads() == other
+        untouched = ThreadProbe()
+        tiny_model(schedule=ONE_ITERATION_SCHEDULE, n_threads=None).learn(callback=untouched)
+        assert untouched.seen == [other]
+    finally:
+        torch.set_num_threads(caller)
+    with pytest.raises(ValueError, match="n_threads must be a positive integer or None"):
+        HLSL("CartPole-mod", n_threads=0)
+
+
+def test_the_optimiser_is_fused_adam() -> None:
+    from sb3_hlsl.training.vae import make_optimizer
+
+    model = tiny_model(schedule=ONE_ITERATION_SCHEDULE)
+    optimizer = make_optimizer(model.hierarchy, 2, 5e-3)
+    assert isinstance(optimizer, torch.optim.Adam) and optimizer.defaults["fused"] is True

@@ -92,11 +92,10 @@ class SB3Hooks(TrainerHooks):
         self.budget_end = budget_end
         self.callback_stopped = False
         self.iterations = 0
-        self.writer: Any = None
-        if model.log_gradient_steps:
-            for fmt in model.logger.output_formats:
-                if isinstance(fmt, TensorBoardOutputFormat):
-                    self.writer = fmt.writer
+        tensorboard = [fmt for fmt in model.logger.output_formats if isinstance(fmt, TensorBoardOutputFormat)]
+        # The latent-map image costs about 0.1 s to draw: only when TensorBoard will show it.
+        self.draw_latent_map = bool(tensorboard)
+        self.writer: Any = tensorboard[0].writer if tensorboard and model.log_gradient_steps else None
 
     def stop_requested(self) -> bool:
         budget_spent = self.budget_end is not None and self.model.num_timesteps >= self.budget_end
@@ -146,6 +145,8 @@ class SB3Hooks(TrainerHooks):
                 logger.record(f"metrics/level_{level}/{key}", value)
         logger.record("time/sampling_seconds", record.sampling_seconds)
         logger.record("time/training_seconds", record.training_seconds)
+        if not self.draw_latent_map:
+            return
         try:
             from sb3_hlsl.evaluation.latent_map import latent_map_image
 

@@ -95,6 +95,9 @@ class HLSL(BaseAlgorithm):
     :param verbose: 0 silent, 1 a line per iteration (and SB3's stdout logger), 2 debug.
     :param seed: seeds the run once (numpy, torch, env copies, ``predict``'s prior draws).
     :param device: torch device ("cpu" is right: the work is small sequential steps).
+    :param n_threads: torch CPU threads while ``learn`` runs (the caller's setting is restored
+        afterwards, also on error); None leaves torch's setting alone. Default 1: the steps are
+        too small to split, and a second thread only adds contention (docs/benchmarks.md).
     :param kwargs: the flat form: any field of ``HierarchyConfig`` or ``TrainSettings`` by name.
     """
 
@@ -117,9 +120,13 @@ class HLSL(BaseAlgorithm):
         verbose: int = 0,
         seed: int | None = None,
         device: torch.device | str = "cpu",
+        n_threads: int | None = 1,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        if n_threads is not None and (not isinstance(n_threads, int) or isinstance(n_threads, bool) or n_threads < 1):
+            raise ValueError(f"n_threads must be a positive integer or None (torch's setting), got {n_threads!r}")
+        self.n_threads = n_threads
         if isinstance(env, str) and env in self.policy_aliases and not (
             isinstance(policy, str) and policy in self.policy_aliases
         ):
@@ -278,6 +285,9 @@ class HLSL(BaseAlgorithm):
         callback.on_training_start({"self": self, "total_timesteps": total_timesteps, "callback": callback}, globals())
         self._log_hparams()
         self._snapshot()
+        caller_threads = torch.get_num_threads()
+        if self.n_threads is not None:
+            torch.set_num_threads(self.n_threads)
         try:
             self.trainer.run(SB3Hooks(self, callback, log_interval, budget_end))
         except NonFiniteLossError as exc:
@@ -292,6 +302,8 @@ class HLSL(BaseAlgorithm):
             print(f"\nHLSL: interrupted; the last completed iteration was saved to {path}. "
                   "Resume with HLSL.load(path, env=...).learn(reset_num_timesteps=False).", file=sys.stderr)
             raise
+        finally:
+            torch.set_num_threads(caller_threads)
         callback.on_training_end()
         return self
 

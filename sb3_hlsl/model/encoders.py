@@ -69,19 +69,15 @@ def item_counts(lengths: Tensor, n_groups: int, group_steps: int, item_steps: in
     return torch.div(valid_steps + item_steps - 1, item_steps, rounding_mode="floor")
 
 
-def encode_level(
-    parts: list[LevelEncoderParts], obs: Tensor, lengths: Tensor, chunk_length: int
-) -> tuple[Tensor, Tensor]:
-    """Run the encoder pyramid of level L = len(parts) + 1.
+def encode_stages(
+    parts: list[LevelEncoderParts], items: Tensor, lengths: Tensor, chunk_length: int, item_steps: int = 1
+) -> tuple[Tensor, int]:
+    """Run the bottoms of ``parts`` in turn: ``items`` (B, n_items, F) -> ((B, n_groups, 2H), steps per group).
 
-    :param parts: encoder parts of levels 2..L (index 0 is level 2).
-    :param obs: (B, T, F) kept observation features, T = n_chunks * chunk_length**(L-1).
-    :param lengths: (B,) valid steps per trajectory, in [1, T].
-    :returns: mu, logvar of q_L, (B, latent) each.
+    Each stage groups ``chunk_length`` items of ``item_steps`` steps into one summary.
     """
-    b, t, _ = obs.shape
-    items = obs  # (B, n_items, F): items of the current stage
-    item_steps = 1
+    b, n_items, _ = items.shape
+    t = n_items * item_steps
     for part in parts:
         group_steps = item_steps * chunk_length
         n_groups = t // group_steps
@@ -89,6 +85,35 @@ def encode_level(
         seqs = items.reshape(b * n_groups, chunk_length, items.shape[-1])  # (B*G, chunk, F)
         items = part.bottom(seqs, counts.reshape(-1)).view(b, n_groups, -1)  # (B, G, 2H)
         item_steps = group_steps
+    return items, item_steps
+
+
+def encode_level(
+    parts: list[LevelEncoderParts],
+    obs: Tensor,
+    lengths: Tensor,
+    chunk_length: int,
+    lower_features: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Run the encoder pyramid of level L = len(parts) + 1.
+
+    :param parts: encoder parts of levels 2..L (index 0 is level 2).
+    :param obs: (B, T, F) kept observation features, T = n_chunks * chunk_length**(L-1).
+    :param lengths: (B,) valid steps per trajectory, in [1, T].
+    :param lower_features: the output of the lower levels' bottoms (parts 2..L-1) for these
+        trajectories, if already computed (:func:`encode_stages`); only level L's own parts run then.
+    :returns: mu, logvar of q_L, (B, latent) each.
+    """
+    t = obs.shape[1]
+    if lower_features is None:
+        items, item_steps = encode_stages(parts, obs, lengths, chunk_length)
+    else:
+        lower_steps = chunk_length ** (len(parts) - 1)
+        if lower_features.shape[:2] != (obs.shape[0], t // lower_steps):
+            raise ValueError(
+                f"lower_features {tuple(lower_features.shape)} do not fit {obs.shape[0]} trajectories of {t} steps"
+            )
+        items, item_steps = encode_stages(parts[-1:], lower_features, lengths, chunk_length, lower_steps)
     top = parts[-1]
     top_counts = item_counts(lengths, 1, t, item_steps).squeeze(1)  # (B,)
     return top.head(top.top(items, top_counts))

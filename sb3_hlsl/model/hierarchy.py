@@ -17,7 +17,7 @@ from torch import Tensor, nn
 
 from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.model.decoders import CodeDecoder, PrimitiveDecoder
-from sb3_hlsl.model.encoders import LevelEncoderParts, PrimitiveEncoder, encode_level
+from sb3_hlsl.model.encoders import LevelEncoderParts, PrimitiveEncoder, encode_level, encode_stages
 
 
 class PrimitiveLevel(nn.Module):
@@ -107,12 +107,18 @@ class SkillHierarchy(nn.Module):
 
     # ------------------------------------------------------------------ encoders
     def encode(
-        self, level: int, obs: Tensor, actions: Tensor | None = None, lengths: Tensor | None = None
+        self,
+        level: int,
+        obs: Tensor,
+        actions: Tensor | None = None,
+        lengths: Tensor | None = None,
+        lower_features: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Posterior q_level(z | data): returns mu, logvar, each (B, latent).
 
         Level 1: ``obs`` (B, P, obs_dim) and ``actions`` (B, P) are the (s, a) pairs.
-        Level >= 2: ``obs`` (B, horizon, obs_dim) padded trajectories with ``lengths`` (B,) valid steps.
+        Level >= 2: ``obs`` (B, horizon, obs_dim) padded trajectories with ``lengths`` (B,) valid steps;
+        ``lower_features``: their :meth:`lower_encoder_features`, if computed already.
         """
         self.config.check_level(level)
         kept = self.keep(obs)
@@ -128,7 +134,27 @@ class SkillHierarchy(nn.Module):
         if lengths is None:
             lengths = torch.full((obs.shape[0],), expected, dtype=torch.long, device=obs.device)
         parts = [self._higher(lv).encoder for lv in range(2, level + 1)]
-        return encode_level(parts, kept, lengths, self.config.chunk_length)
+        return encode_level(parts, kept, lengths, self.config.chunk_length, lower_features)
+
+    @torch.no_grad()
+    def lower_encoder_features(self, level: int, obs: Tensor, lengths: Tensor, chunk: int = 512) -> Tensor | None:
+        """What the lower levels' encoder bottoms make of level-``level`` trajectories: (B, G, 2H), or None.
+
+        A level-L phase trains only level L's parameters, so these summaries (levels 2..L-1
+        bottoms over each sub-skill period) stay the same for a trajectory through every epoch of a
+        training call: computing them once, in large batches, saves most of the encoder's work at
+        level 3 and above. None below level 3 (nothing frozen to reuse). ``chunk`` bounds memory.
+        """
+        self.config.check_level(level)
+        if level < 3:
+            return None
+        parts = [self._higher(lv).encoder for lv in range(2, level)]
+        kept = self.keep(obs)
+        pieces = [
+            encode_stages(parts, kept[i : i + chunk], lengths[i : i + chunk], self.config.chunk_length)[0]
+            for i in range(0, obs.shape[0], chunk)
+        ]
+        return torch.cat(pieces)
 
     # ------------------------------------------------------------------ decoders
     def primitive_logits(self, obs: Tensor, z1: Tensor) -> Tensor:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -45,8 +46,17 @@ def freeze_all_but(hierarchy: SkillHierarchy, level: int) -> None:
 
 
 def make_optimizer(hierarchy: SkillHierarchy, level: int, learning_rate: float) -> torch.optim.Optimizer:
-    """Adam on the level's parameters (the reference's AdamW with weight decay 0)."""
-    return torch.optim.Adam(list(hierarchy.level_parameters(level)), lr=learning_rate, foreach=True)
+    """Adam on the level's parameters (the reference's AdamW with weight decay 0).
+
+    The fused implementation (one kernel for all parameters, on CPU and CUDA) where this torch
+    has it: a step is tiny, so the per-parameter ops of the other implementations cost more than
+    the arithmetic. Its update is Adam's; only the float rounding differs from ``foreach``.
+    """
+    params = list(hierarchy.level_parameters(level))
+    try:
+        return torch.optim.Adam(params, lr=learning_rate, fused=True)
+    except (RuntimeError, TypeError, ValueError):  # a device or dtype without the fused kernel
+        return torch.optim.Adam(params, lr=learning_rate, foreach=True)
 
 
 def elbo_terms(
@@ -56,14 +66,19 @@ def elbo_terms(
     eps: Tensor,
     mask_padding: bool,
     beta: float = 1.0,
+    lower_features: Tensor | None = None,
 ):
-    """Encode, reparameterise with ``eps`` (B, latent), decode teacher-forced: the ELBO terms of ``batch``."""
+    """Encode, reparameterise with ``eps`` (B, latent), decode teacher-forced: the ELBO terms of ``batch``.
+
+    ``lower_features``: the batch's frozen lower-level encoder summaries, if computed already
+    (:meth:`SkillHierarchy.lower_encoder_features`).
+    """
     if level == 1:
         mu, logvar = hierarchy.encode(1, batch.observations, actions=batch.actions)
         lengths = None
         horizon = batch.horizon
     else:
-        mu, logvar = hierarchy.encode(level, batch.observations, lengths=batch.lengths)
+        mu, logvar = hierarchy.encode(level, batch.observations, lengths=batch.lengths, lower_features=lower_features)
         lengths = batch.lengths
         horizon = hierarchy.horizon(level)
     z = mu + torch.exp(0.5 * logvar) * eps
@@ -102,6 +117,8 @@ def train_vae(
         raise ValueError(f"level-{level} training got an empty data set (every trajectory was filtered out)")
     freeze_all_but(hierarchy, level)
     hierarchy.train()
+    # The frozen lower encoder stages see the same trajectories every epoch: run them once.
+    features = None if level < 3 else hierarchy.lower_encoder_features(level, data.observations, data.lengths)
     per_epoch = n_batches(n, batch_size)
     schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size)
     params = [p for group in optimizer.param_groups for p in group["params"]]
@@ -114,13 +131,17 @@ def train_vae(
             batch = data.select(idx)
             beta = schedule(step)
             eps = torch.randn(len(idx), hierarchy.latent_dim, generator=generator)
-            terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta)
+            lower = None if features is None else features[idx]
+            terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()
             torch.nn.utils.clip_grad_value_(params, clip_value, foreach=True)
-            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, clip_norm, foreach=True))
-            if not (torch.isfinite(terms.total) and grad_norm == grad_norm and grad_norm != float("inf")):
-                loss_value = float(terms.total.detach())
+            norm = torch.nn.utils.clip_grad_norm_(params, clip_norm, foreach=True)
+            # One read-back per step for everything the checks and the logs need.
+            loss_value, reconstruction, kl, grad_norm = torch.stack(
+                (terms.total.detach(), terms.reconstruction.detach(), terms.kl.detach(), norm.double())
+            ).tolist()
+            if not all(math.isfinite(v) for v in (loss_value, grad_norm)):
                 raise NonFiniteLossError(
                     f"level-{level} loss became {loss_value} (gradient norm {grad_norm}) at step {step}; "
                     "the parameters were not updated"
@@ -130,17 +151,17 @@ def train_vae(
             b = len(idx)
             stats.gradient_steps += 1
             stats.samples += b
-            stats.loss += float(terms.total.detach())
-            stats.reconstruction += float(terms.reconstruction.detach())
-            stats.kl += float(terms.kl.detach())
+            stats.loss += loss_value
+            stats.reconstruction += reconstruction
+            stats.kl += kl
             stats.beta = beta
             stats.grad_norm = grad_norm
             if on_step is not None:
                 on_step({
-                    "loss": float(terms.total.detach()) / b,
-                    "reconstruction": float(terms.reconstruction.detach()) / b,
-                    "kl": float(terms.kl.detach()) / b,
-                    "elbo": -(float(terms.reconstruction.detach()) + float(terms.kl.detach())) / b,
+                    "loss": loss_value / b,
+                    "reconstruction": reconstruction / b,
+                    "kl": kl / b,
+                    "elbo": -(reconstruction + kl) / b,
                     "beta": beta,
                     "grad_norm": grad_norm,
                 })
