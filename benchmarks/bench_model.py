@@ -38,15 +38,16 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from sb3_hlsl.envs import BatchCartPoleMod  # noqa: E402
-from sb3_hlsl.model import SkillHierarchy  # noqa: E402
+from sb3_hlsl.model import SkillHierarchy, lstm  # noqa: E402
 from sb3_hlsl.sampling.data import TrajectoryBatch  # noqa: E402
 from sb3_hlsl.sampling.rollout import rollout  # noqa: E402
 from sb3_hlsl.sampling.selection import latent_grid  # noqa: E402
-from sb3_hlsl.training.loss import kl_standard_normal  # noqa: E402
+from sb3_hlsl.training.settings import TrainSettings  # noqa: E402
+from sb3_hlsl.training.vae import make_optimizer, train_vae  # noqa: E402
 
 #: targets from the task description (one core)
 ROLLOUT_TARGET_S = 2.0  # 400 level-3 skills, full length
-TRAIN_TARGET_MS = 30.0  # one level-3 training step, batch 8
+TRAIN_TARGET_MS = 6.0  # one level-3 training step, batch 8 (the training-speed issue's target)
 NO_FALL_THETA = 1e9  # an angle limit no pole reaches: every rollout runs its full horizon
 
 
@@ -101,41 +102,24 @@ def training_batch(model: SkillHierarchy, level: int, batch_size: int, seed: int
 def bench_train_step(
     model: SkillHierarchy, level: int, batch_size: int, steps: int, warmup: int, seed: int
 ) -> tuple[float, float]:
-    """(median ms, min ms) of one gradient step of level ``level`` on a fixed batch."""
-    data = training_batch(model, level, batch_size, seed)
-    params = list(model.level_parameters(level))
-    model.requires_grad_(False)
-    for p in params:
-        p.requires_grad_(True)
-    optimiser = torch.optim.Adam(params, lr=5e-3)
+    """(median ms, min ms) of one gradient step of level ``level``: ``train_vae`` itself, one epoch at a time.
+
+    The real training call (ELBO, backward, clamp and norm clip, fused Adam, the cached frozen
+    encoder stages at level >= 3) over ``batch_size * steps`` full-length trajectories; each of
+    ``5`` timed epochs gives one per-step time.
+    """
+    settings = TrainSettings()
+    data = training_batch(model, level, batch_size * steps, seed)
+    optimiser = make_optimizer(model, level, settings.learning_rate)
     gen = torch.Generator().manual_seed(seed)
-    obs, actions = data.observations, data.actions
-    lengths = None if level == 1 else data.lengths
-    mask = data.valid_mask().double()
-
-    def step() -> None:
-        if level == 1:
-            mu, logvar = model.encode(1, obs, actions=actions)
-        else:
-            mu, logvar = model.encode(level, obs, lengths=lengths)
-        z = mu + torch.exp(0.5 * logvar) * torch.randn(mu.shape, generator=gen)
-        logp = model.log_probs(level, obs, actions, z)  # (B, T) float64
-        loss = -(logp * mask).sum() + kl_standard_normal(mu, logvar).sum()
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        for p in params:  # docs/algorithm.md, section 3.4: element-wise clamp, then global norm clip
-            if p.grad is not None:
-                p.grad.clamp_(-100.0, 100.0)
-        torch.nn.utils.clip_grad_norm_(params, 500.0)
-        optimiser.step()
-
-    for _ in range(warmup):
-        step()
+    kwargs = {"batch_size": batch_size, "clip_value": settings.grad_clip_value, "clip_norm": settings.grad_clip_norm,
+              "mask_padding": settings.fix_mask_padding}
+    train_vae(model, level, data.select(range(batch_size * max(warmup, 1))), 1, "logistic", optimiser, gen, **kwargs)
     times = []
-    for _ in range(steps):
+    for _ in range(5):
         t0 = time.perf_counter()
-        step()
-        times.append(time.perf_counter() - t0)
+        train_vae(model, level, data, 1, "logistic", optimiser, gen, **kwargs)
+        times.append((time.perf_counter() - t0) / steps)
     model.requires_grad_(True)
     return 1e3 * statistics.median(times), 1e3 * min(times)
 
@@ -149,14 +133,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch-size", type=int, default=8, help="training batch size")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--lstm", choices=lstm.LSTM_BACKENDS, default="cpp", help="LSTM backend (default cpp)")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(args.threads)
+    lstm.set_lstm_backend(args.lstm)
+    built = args.lstm == "cpp" and lstm.cpp_extension() is not None
     affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "n/a"
     print(
         f"machine: {platform.machine()} {platform.processor() or ''} | cpu_count={os.cpu_count()} "
         f"affinity={affinity} | python {platform.python_version()} | torch {torch.__version__} "
-        f"| numpy {np.__version__} | torch threads={torch.get_num_threads()}"
+        f"| numpy {np.__version__} | torch threads={torch.get_num_threads()} | LSTM backend {args.lstm}"
+        f"{' (C++ extension loaded)' if built else ''} | torch.compile: no"
     )
     model = make_model(args.seed)
     t_start = time.perf_counter()
@@ -185,8 +173,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"    {steps:,} env steps in {wall:.3f} s (target < {ROLLOUT_TARGET_S:.0f} s): {verdict}")
 
     print(
-        f"\n(c) training step (forward + backward + clip + Adam), batch {args.batch_size}, "
-        f"median of {args.train_steps} after {args.warmup} warm-up"
+        f"\n(c) training step (train_vae: forward + backward + clip + Adam), batch {args.batch_size}, "
+        f"median over 5 epochs of {args.train_steps} steps"
     )
     print(f"{'level':>5} {'sequence':>9} {'median ms':>10} {'min ms':>8}")
     level3_ms = math.nan

@@ -57,19 +57,19 @@ _REFERENCE_BUGS = {"fix_mask_padding": False, "fix_cap_edge_flips": False, "fix_
 PINNED_RUNS = {
     "tiny": (
         dict(TINY),
-        "6e7cf7350904a1941befd4ed17802a22aff02eb79e8bcf8851ffccec2d584a86", 2693, 25,
+        "f10b9b6bfa073cde44f4e53d0ac3db78ef04983d2d7f1c87b37b96d3a7f361ce", 2693, 25,
     ),
     "quick": (
         {"schedule": "quick", "seed": 0},
-        "1fc2fe6543db44efb072102a8f5043c5729bffdf0a8914ce19abee804f17ba0b", 13179, 51,
+        "daa7f8868636029291217c1587f6387fefa557bb8ab39bc3712cb1948b171550", 13179, 51,
     ),
     "quick-reference-bugs": (
         {"schedule": "quick", "seed": 1, **_REFERENCE_BUGS},
-        "0120e981ab1ce34ebe0773732cb833792f6749331abc06a3cf30b85563a13496", 88645, 50,
+        "48cb3734b1a9c65077cdcb9feb2fd9b76e7753e02c0591f238436bf27f1077e2", 88645, 50,
     ),
-    "rich": (_RICH, "c5042121ff7d7abe0345d54ec247d1d4b8f2e519f7483e480ac855276675bd24", 66343, 271),
+    "rich": (_RICH, "ee9e13c0fef991b05af7124d9018533c6b20262bc906977b4f406eb7db96d7b2", 69022, 253),
     "rich-reference-bugs": (
-        {**_RICH, **_REFERENCE_BUGS}, "093b1a8551095a410d34cb07264536b15c7e5a80ff764176132d4a1d08f616f6", 104916, 298,
+        {**_RICH, **_REFERENCE_BUGS}, "1efcf365dbfedd6340173470aad56264d121475f87e47076e929aea8909e815b", 185767, 278,
     ),
 }
 

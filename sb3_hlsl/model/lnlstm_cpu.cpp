@@ -58,9 +58,21 @@ inline scalar_t sigmoid_of(scalar_t x) {
   return scalar_t(1) / (scalar_t(1) + exp_of(-x));
 }
 
-// tanh: the library's for double; 2 sigmoid(2x) - 1 for float (absolute error ~1e-7).
+// tanh: the library's for double; for float Cephes' tanhf (relative error about 2e-7 everywhere):
+// an odd polynomial for |x| < 0.625, where 1 - 2 / (exp(2x) + 1) would cancel, and that formula
+// beyond. Both branches are computed and one selected, so the loop still vectorises.
 inline double tanh_of(double x) { return std::tanh(x); }
-inline float tanh_of(float x) { return 2.0f * sigmoid_of(2.0f * x) - 1.0f; }
+inline float tanh_of(float x) {
+  const float z = x * x;
+  float p = -5.70498872745e-3f;
+  p = p * z + 2.06390887954e-2f;
+  p = p * z - 5.37397155531e-2f;
+  p = p * z + 1.33314422036e-1f;
+  p = p * z - 3.33332819422e-1f;
+  const float small = x + x * z * p;
+  const float big = 1.0f - 2.0f / (exp_of(2.0f * x) + 1.0f);
+  return std::fabs(x) < 0.625f ? small : big;
+}
 
 // Normalise x[0..H) into xhat; returns rstd.
 template <typename scalar_t>
