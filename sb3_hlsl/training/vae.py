@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -59,19 +60,37 @@ def make_optimizer(hierarchy: SkillHierarchy, level: int, learning_rate: float) 
         return torch.optim.Adam(params, lr=learning_rate, foreach=True)
 
 
+class TrainingRows(NamedTuple):
+    """The rows of a minibatch that the ELBO reads (a ``TrajectoryBatch`` serves as well).
+
+    A training step gathers only these, not the probabilities, labels and states a full
+    :meth:`TrajectoryBatch.select` copies: at 60,000 steps a run, every copy counts.
+    """
+
+    observations: Tensor  # (B, T, obs_dim)
+    actions: Tensor  # (B, T)
+    lengths: Tensor  # (B,)
+
+    @property
+    def horizon(self) -> int:
+        return int(self.observations.shape[1])
+
+
 def elbo_terms(
     hierarchy: SkillHierarchy,
     level: int,
-    batch: TrajectoryBatch,
+    batch: TrajectoryBatch | TrainingRows,
     eps: Tensor,
     mask_padding: bool,
     beta: float = 1.0,
     lower_features: Tensor | None = None,
+    position_weights: tuple[Tensor, Tensor] | None = None,
 ):
     """Encode, reparameterise with ``eps`` (B, latent), decode teacher-forced: the ELBO terms of ``batch``.
 
     ``lower_features``: the batch's frozen lower-level encoder summaries, if computed already
-    (:meth:`SkillHierarchy.lower_encoder_features`).
+    (:meth:`SkillHierarchy.lower_encoder_features`). ``position_weights``: its rows of
+    :func:`loss_position_weights`, if computed already (they depend on the lengths only).
     """
     if level == 1:
         mu, logvar = hierarchy.encode(1, batch.observations, actions=batch.actions)
@@ -83,7 +102,9 @@ def elbo_terms(
         horizon = hierarchy.horizon(level)
     z = mu + torch.exp(0.5 * logvar) * eps
     log_prob = hierarchy.log_probs(level, batch.observations, batch.actions, z)  # (B, T) float64
-    normal_w, tail_w = loss_position_weights(lengths, horizon, default_tail_length(level), mask_padding)
+    if position_weights is None:
+        position_weights = loss_position_weights(lengths, horizon, default_tail_length(level), mask_padding)
+    normal_w, tail_w = position_weights
     kl = kl_standard_normal(mu, logvar)
     return elbo_loss(log_prob, normal_w, tail_w, kl, beta)
 
@@ -117,8 +138,13 @@ def train_vae(
         raise ValueError(f"level-{level} training got an empty data set (every trajectory was filtered out)")
     freeze_all_but(hierarchy, level)
     hierarchy.train()
-    # The frozen lower encoder stages see the same trajectories every epoch: run them once.
+    # What does not change during the call is computed once: the frozen lower encoder stages'
+    # summaries of every trajectory, and every row's loss position weights.
     features = None if level < 3 else hierarchy.lower_encoder_features(level, data.observations, data.lengths)
+    horizon = data.horizon if level == 1 else hierarchy.horizon(level)
+    normal_all, tail_all = loss_position_weights(
+        None if level == 1 else data.lengths, horizon, default_tail_length(level), mask_padding
+    )
     per_epoch = n_batches(n, batch_size)
     schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size)
     params = [p for group in optimizer.param_groups for p in group["params"]]
@@ -128,11 +154,12 @@ def train_vae(
         order = torch.randperm(n, generator=generator)
         for k in range(per_epoch):
             idx = order[k * batch_size : (k + 1) * batch_size]
-            batch = data.select(idx)
+            batch = TrainingRows(data.observations[idx], data.actions[idx], data.lengths[idx])
             beta = schedule(step)
             eps = torch.randn(len(idx), hierarchy.latent_dim, generator=generator)
             lower = None if features is None else features[idx]
-            terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower)
+            weights = (normal_all, tail_all) if level == 1 else (normal_all[idx], tail_all[idx])
+            terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower, weights)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()
             torch.nn.utils.clip_grad_value_(params, clip_value, foreach=True)
