@@ -82,10 +82,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=400, help="trajectories (or pair sets) per level")
     parser.add_argument("--top", type=int, default=15, help="ops listed per level")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
-    parser.add_argument("--lstm", choices=lstm.LSTM_BACKENDS, default="cpp", help="LSTM backend (default cpp)")
+    backends = getattr(lstm, "LSTM_BACKENDS", ("reference",))  # older checkouts (profiling "before") have one
+    parser.add_argument("--lstm", choices=backends, default=backends[0], help="LSTM backend (default cpp)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    lstm.set_lstm_backend(args.lstm)
+    if hasattr(lstm, "set_lstm_backend"):
+        lstm.set_lstm_backend(args.lstm)
     built = args.lstm == "cpp" and lstm.cpp_extension() is not None
     note = f" (C++ extension built/loaded in {lstm._CPP.get('build_seconds', 0.0):.1f} s)" if built else ""
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, LSTM backend {args.lstm}{note}, "
