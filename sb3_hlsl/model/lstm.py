@@ -5,12 +5,13 @@ the number of small ops per time step, not arithmetic. The bidirectional layer t
 directions in ONE loop over time (weights stacked along a direction axis, one batched matmul per
 step) and every sub-sequence of a level as one batch.
 
-By default the whole recurrence is one autograd node, :class:`LayerNormLSTMSequence`: its forward
-runs the loop without recording a graph and keeps what the backward needs; its hand-written
-backward runs the loop in reverse with only the recurrent chain inside it (about ten fused ops a
-step: ``native_layer_norm_backward``, ``addcmul``, one ``bmm``), and computes every weight
-gradient once, over all steps, after it. ``set_fused_lstm(False)`` selects the plain autograd loop
-(the reference the fused op is tested against, also in float64 with ``gradcheck``).
+By default the whole recurrence is one autograd node: its forward runs the loop without recording
+a graph and keeps what the backward needs; its hand-written backward runs the loop in reverse with
+only the recurrent chain inside it, and computes every weight gradient once, over all steps,
+after it. On CPU both loops are C++ (``lnlstm_cpu.cpp``, :class:`CppLayerNormLSTMSequence`);
+elsewhere, or without a compiler, they are Python loops of ATen kernels
+(:class:`LayerNormLSTMSequence`). ``set_lstm_backend("reference")`` selects the plain autograd
+loop, the reference both are tested against (also in float64 with ``gradcheck``).
 """
 
 from __future__ import annotations
@@ -137,17 +138,8 @@ def lstm_backend() -> str:
     return _BACKEND["name"]
 
 
-def set_fused_lstm(enabled: bool) -> None:
-    """True: the default backend ("cpp"); False: the plain autograd reference."""
-    set_lstm_backend("cpp" if enabled else "reference")
-
-
-def fused_lstm_enabled() -> bool:
-    return lstm_backend() != "reference"
-
-
 def cpp_extension() -> Any | None:
-    """The compiled C++ recurrence (built once per machine, about a minute, then cached), or None.
+    """The compiled C++ recurrence (built once per machine, about 40 s, then cached by torch), or None.
 
     None when it cannot be built here (no C++ compiler, no ninja): a warning says so once, and
     the Python loops of the same autograd node run instead (same results, slower steps).
@@ -315,12 +307,40 @@ class LayerNormLSTMSequence(torch.autograd.Function):
         d_a_all = torch.stack(d_a_steps[::-1])  # (T, D, N, 4H)
         d_pre_all = torch.stack(d_pre_steps[::-1])  # (T, D, N, 4, H)
         d_c_all = torch.stack(d_c_steps[::-1])  # (T, D, N, H)
-        d_w_hh = torch.einsum("tdng,tdnh->dgh", d_a_all, s["h_prev"])
-        d_gate_gain = (d_pre_all * s["n"]).sum(dim=(0, 2)).unsqueeze(1)
-        d_gate_bias = d_pre_all.sum(dim=(0, 2)).unsqueeze(1)
-        d_cell_gain = (d_c_all * s["cn"]).sum(dim=(0, 2)).unsqueeze(1)
-        d_cell_bias = d_c_all.sum(dim=(0, 2)).unsqueeze(1)
-        return d_a_all.permute(1, 2, 0, 3), d_w_hh, d_gate_gain, d_gate_bias, d_cell_gain, d_cell_bias
+        grads = _parameter_grads(d_a_all, s["h_prev"], d_pre_all, s["n"], d_c_all, s["cn"])
+        return (d_a_all.permute(1, 2, 0, 3), *grads)
+
+
+def _parameter_grads(
+    d_a: Tensor, h_prev: Tensor, d_pre: Tensor, gate_hat: Tensor, d_c: Tensor, cell_hat: Tensor
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """The weight gradients of both fused backwards, each one reduction over all T steps and N rows.
+
+    Time-major inputs: ``d_a`` (T, D, N, 4H), ``h_prev`` (T, D, N, H), ``d_pre`` / ``gate_hat``
+    (T, D, N, 4, H), ``d_c`` / ``cell_hat`` (T, D, N, H). Returns the gradients of ``w_hh``
+    (D, 4H, H), ``gate_gain`` / ``gate_bias`` (D, 1, 4, H) and ``cell_gain`` / ``cell_bias`` (D, 1, H).
+    """
+    d_w_hh = torch.einsum("tdng,tdnh->dgh", d_a, h_prev)
+    d_gate_gain = (d_pre * gate_hat).sum(dim=(0, 2)).unsqueeze(1)
+    d_gate_bias = d_pre.sum(dim=(0, 2)).unsqueeze(1)
+    d_cell_gain = (d_c * cell_hat).sum(dim=(0, 2)).unsqueeze(1)
+    d_cell_bias = d_c.sum(dim=(0, 2)).unsqueeze(1)
+    return d_w_hh, d_gate_gain, d_gate_bias, d_cell_gain, d_cell_bias
+
+
+def _cpp_forward(
+    x_tm: Tensor, w_hh: Tensor, gate_gain: Tensor, gate_bias: Tensor, cell_gain: Tensor, cell_bias: Tensor,
+    keep: bool,
+) -> list[Tensor]:
+    """Call the C++ forward with its layout (time-major input, direction-major weights, forget shift added)."""
+    module = cpp_extension()
+    assert module is not None
+    d, h_size = w_hh.shape[0], w_hh.shape[2]
+    shifted_bias = (gate_bias + _FORGET_SHIFT.to(gate_bias.dtype)).reshape(d, 4, h_size)
+    return module.forward(
+        x_tm.contiguous(), w_hh.transpose(1, 2).contiguous(), gate_gain.reshape(d, 4, h_size), shifted_bias,
+        cell_gain.reshape(d, h_size), cell_bias.reshape(d, h_size), keep,
+    )
 
 
 class CppLayerNormLSTMSequence(torch.autograd.Function):
@@ -335,17 +355,9 @@ class CppLayerNormLSTMSequence(torch.autograd.Function):
         ctx: Any, x_tm: Tensor, w_hh: Tensor, gate_gain: Tensor, gate_bias: Tensor, cell_gain: Tensor,
         cell_bias: Tensor,
     ) -> Tensor:
-        module = cpp_extension()
-        assert module is not None
-        d, h_size = w_hh.shape[0], w_hh.shape[2]
-        shifted_bias = (gate_bias + _FORGET_SHIFT.to(gate_bias.dtype)).reshape(d, 4, h_size)
-        outs = module.forward(
-            x_tm.contiguous(), w_hh.transpose(1, 2).contiguous(), gate_gain.reshape(d, 4, h_size),
-            shifted_bias, cell_gain.reshape(d, h_size), cell_bias.reshape(d, h_size), True,
-        )
-        h_all = outs[0]
+        outs = _cpp_forward(x_tm, w_hh, gate_gain, gate_bias, cell_gain, cell_bias, keep=True)
         ctx.save_for_backward(*outs, w_hh, gate_gain, cell_gain)
-        return h_all
+        return outs[0]
 
     @staticmethod
     def backward(ctx: Any, d_h: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
@@ -360,12 +372,7 @@ class CppLayerNormLSTMSequence(torch.autograd.Function):
             gate_gain.reshape(d, 4, h_size), cell_gain.reshape(d, h_size),
         )
         h_prev = torch.cat((torch.zeros_like(h_all[:1]), h_all[:-1]))  # (T, D, N, H)
-        d_w_hh = torch.einsum("tdng,tdnh->dgh", d_a, h_prev)
-        d_gate_gain = (d_pre * gate_hat).sum(dim=(0, 2)).unsqueeze(1)
-        d_gate_bias = d_pre.sum(dim=(0, 2)).unsqueeze(1)
-        d_cell_gain = (d_c * cell_hat).sum(dim=(0, 2)).unsqueeze(1)
-        d_cell_bias = d_c.sum(dim=(0, 2)).unsqueeze(1)
-        return d_a, d_w_hh, d_gate_gain, d_gate_bias, d_cell_gain, d_cell_bias
+        return (d_a, *_parameter_grads(d_a, h_prev, d_pre, gate_hat, d_c, cell_hat))
 
 
 def ln_lstm_sequence(
@@ -374,21 +381,16 @@ def ln_lstm_sequence(
     """Every step's h (D, N, T, H) of the stacked directions (shapes as :func:`_reference_sequence`)."""
     args = (x_proj, w_hh, gate_gain, gate_bias, cell_gain, cell_bias)
     backend = lstm_backend()
+    grad = torch.is_grad_enabled() and any(a.requires_grad for a in args)
     if backend == "cpp" and x_proj.device.type == "cpu" and cpp_extension() is not None:
         x_tm = x_proj.permute(2, 0, 1, 3)  # (T, D, N, 4H)
-        grad = torch.is_grad_enabled() and any(a.requires_grad for a in args)
         if grad:
             h_tm = CppLayerNormLSTMSequence.apply(x_tm, *args[1:])
         else:
-            d, h_size = w_hh.shape[0], w_hh.shape[2]
-            shifted_bias = (gate_bias + _FORGET_SHIFT.to(gate_bias.dtype)).reshape(d, 4, h_size)
-            h_tm = cpp_extension().forward(  # type: ignore[union-attr]
-                x_tm.contiguous(), w_hh.transpose(1, 2).contiguous(), gate_gain.reshape(d, 4, h_size),
-                shifted_bias, cell_gain.reshape(d, h_size), cell_bias.reshape(d, h_size), False,
-            )[0]
+            h_tm = _cpp_forward(x_tm, *args[1:], keep=False)[0]
         return h_tm.permute(1, 2, 0, 3)
     if backend in ("cpp", "python"):
-        if torch.is_grad_enabled() and any(a.requires_grad for a in args):
+        if grad:
             out, degenerate = LayerNormLSTMSequence.apply(*args)
             if not bool(degenerate):
                 return out
