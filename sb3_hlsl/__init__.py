@@ -7,6 +7,7 @@ from sb3_hlsl import envs  # noqa: F401  (registers the environments)
 from sb3_hlsl.envs import BatchCartPoleMod, CartPoleModEnv, EnvDescriptor, make_batch_env
 from sb3_hlsl.hlsl import HLSL, HLSLPolicy, MlpPolicy, TrainingDivergedError
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
+from sb3_hlsl.runs import Leaderboard, RunSpec, SeedRecord, train_seeds
 from sb3_hlsl.training.schedule import Phase, build_schedule, default_schedule, quick_schedule
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.version import __version__
@@ -19,8 +20,11 @@ __all__ = [
     "EnvDescriptor",
     "HLSLPolicy",
     "HierarchyConfig",
+    "Leaderboard",
     "MlpPolicy",
     "Phase",
+    "RunSpec",
+    "SeedRecord",
     "SkillHierarchy",
     "SkillWrapper",
     "TrainSettings",
@@ -30,4 +34,5 @@ __all__ = [
     "default_schedule",
     "make_batch_env",
     "quick_schedule",
+    "train_seeds",
 ]

@@ -4,6 +4,8 @@
 
     sb3-hlsl train  [--env CartPole-mod] [--seed 0] [--out runs/NAME] [--levels 3]
                     [--schedule default|quick] [--resume] [--force] [--no-progress]
+    sb3-hlsl train  --seeds 0 1 2 3 [--workers N] [--backend process|ray] [--ray-address ADDR]
+                    [--select METRIC] [--out runs/NAME] [--resume] [--force] ...
     sb3-hlsl report MODEL.zip [--out DIR] [--grid 20] [--env ID]
     sb3-hlsl render MODEL.zip [--level L] [--grid 5] [--out FILE.mp4] [--steps N] [--fps 50]
 
@@ -11,7 +13,8 @@
 settings, ``tb/`` TensorBoard logs, ``checkpoints/`` after every phase, ``model.zip``, and the
 report), so a run is resumable and inspectable from its folder alone. Runs take hours with the
 default schedule, so interrupting (Ctrl-C) is normal: HLSL saves ``checkpoints/interrupted.zip``
-and ``train --resume`` continues from it (or from the last phase checkpoint).
+and ``train --resume`` continues from it (or from the last phase checkpoint). ``train --seeds``
+trains one such folder per seed in parallel (:mod:`sb3_hlsl.runs.sweep`) and ranks them.
 
 Errors a user can cause (unknown env, wrong model file, a missing level, an existing run folder)
 are ONE line on stderr, ``sb3-hlsl: error: ...``, and exit code 2 -- never a traceback; a
@@ -23,11 +26,9 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import json
 import os
 import pathlib
 import shlex
-import shutil
 import sys
 import warnings
 import zipfile
@@ -36,6 +37,17 @@ from typing import Any, NoReturn
 
 from sb3_hlsl.evaluation.atlas import DEFAULT_ATLAS_POINTS
 from sb3_hlsl.model.config import HierarchyConfig
+from sb3_hlsl.runs.folder import (
+    CHECKPOINTS,
+    DEFAULT_ENV,
+    MODEL_FILE,
+    TENSORBOARD,
+    RunFolderError,
+    RunSpec,
+    finish_run,
+    open_run,
+    read_run_file,
+)
 from sb3_hlsl.training.diagnostics import DEFAULT_GRID_POINTS
 from sb3_hlsl.training.schedule import QUICK_SETTINGS
 from sb3_hlsl.training.settings import TrainSettings
@@ -43,8 +55,6 @@ from sb3_hlsl.training.settings import TrainSettings
 __all__ = ["CLIError", "build_parser", "main"]
 
 PROG = "sb3-hlsl"
-DEFAULT_ENV = "CartPole-mod"
-RUN_FILE = "run.json"
 #: exit codes
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -108,6 +118,25 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--force", action="store_true", help="start over in an OUT that already holds a run")
     train.add_argument("--no-progress", action="store_true",
                        help="no progress bar; print one line per training iteration instead")
+    sweep = train.add_argument_group(
+        "several seeds (OUT/seed_<k>/ each a run folder; OUT/leaderboard.md; OUT/best/model.zip; OUT/tb/)")
+    sweep.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                       help="train one run per seed, in parallel, and keep the best (instead of --seed)")
+    sweep.add_argument("--workers", type=_positive, default=None,
+                       help="seeds trained at once (default: the number of CPU cores; with Ray: as many as "
+                       "the cluster's CPUs allow)")
+    sweep.add_argument("--backend", choices=("process", "ray"), default="process",
+                       help="'process': local worker processes (default); 'ray': Ray tasks, local or on a "
+                       "cluster (pip install \"sb3-hlsl[ray]\")")
+    sweep.add_argument("--ray-address", default=None, metavar="ADDR",
+                       help="join a running Ray cluster (host:port of 'ray start --head', or 'auto'); "
+                       "default: start Ray on this machine")
+    sweep.add_argument("--select", default="score", metavar="METRIC",
+                       help="rank seeds by METRIC, higher is better: 'score' (default; docs/scaling-out.md) "
+                       "or level_<L>.<key>, e.g. level_3.travel_range")
+    sweep.add_argument("--max-retries", type=int, default=2,
+                       help="Ray backend: times a seed whose worker died is retried from its latest checkpoint "
+                       "(default %(default)s)")
     adv = train.add_argument_group("advanced (small values make fast smoke runs)")
     adv.add_argument("--grid-points", type=_positive, default=None,
                      help=f"training grid points per latent dimension (default {TrainSettings().grid_points_per_dim}; "
@@ -116,7 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="metrics grid points per latent dimension of the final report (default %(default)s)")
     adv.add_argument("--atlas-grid", type=_positive, default=DEFAULT_ATLAS_POINTS,
                      help="atlas grid points per latent dimension (default %(default)s)")
-    adv.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    adv.add_argument("--no-report", action="store_true",
+                     help="skip the report at the end (with --seeds: numbers only, which rank the seeds)")
     train.set_defaults(handler=_cmd_train)
 
     report = sub.add_parser(
@@ -183,20 +213,9 @@ def _check_env_id(env_id: str) -> None:
         raise CLIError(f"unknown env id {env_id!r}{hint}") from None
 
 
-def _read_run_file(folder: pathlib.Path) -> dict[str, Any]:
-    path = folder / RUN_FILE
-    if not path.is_file():
-        return {}
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 def _model_run_info(model_path: pathlib.Path) -> dict[str, Any]:
     """run.json of the run a model belongs to: next to it (model.zip) or one up (checkpoints/*.zip)."""
-    return _read_run_file(model_path.parent) or _read_run_file(model_path.parent.parent)
+    return read_run_file(model_path.parent) or read_run_file(model_path.parent.parent)
 
 
 def _resolve_model(text: str) -> pathlib.Path:
@@ -258,89 +277,42 @@ def _print_report(report: Any) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- train
-def _train_env(env_id: str) -> Any:
-    """The env HLSL trains on, as a one-env DummyVecEnv.
-
-    Passed as a VecEnv so SB3 does not wrap it in a ``Monitor`` (episode rewards mean nothing to
-    HLSL), which would also keep HLSL's batched samplers from re-making non-CartPole envs from its spec.
-    """
-    import gymnasium as gym
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    return DummyVecEnv([lambda: gym.make(env_id)])
-
-
 def _progress_available() -> bool:
     import importlib.util
 
     return all(importlib.util.find_spec(name) is not None for name in ("tqdm", "rich"))
 
 
-def _newest_checkpoint(checkpoints: pathlib.Path) -> pathlib.Path | None:
-    candidates = [p for p in (checkpoints / "latest.zip", checkpoints / "interrupted.zip") if p.is_file()]
-    return max(candidates, key=lambda p: p.stat().st_mtime_ns) if candidates else None
+def _run_spec(args: argparse.Namespace, env_id: str, seed: int) -> RunSpec:
+    return RunSpec(env_id=env_id, seed=seed, n_levels=args.levels, schedule=args.schedule,
+                   grid_points=args.grid_points, report=not args.no_report or bool(args.seeds),
+                   images=not args.no_report, report_grid=args.report_grid, atlas_grid=args.atlas_grid)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    if args.seeds is not None:
+        return _cmd_train_seeds(args)
     from sb3_hlsl.hlsl.callbacks import IterationPrinter
-    from sb3_hlsl.hlsl.hlsl import HLSL, TrainingDivergedError
+    from sb3_hlsl.hlsl.hlsl import TrainingDivergedError
+    from sb3_hlsl.runs.sweep import holds_sweep
 
     # On --resume with --out, the run's own env and seed (run.json) are the defaults.
-    info = _read_run_file(pathlib.Path(args.out)) if args.resume and args.out is not None else {}
+    info = read_run_file(args.out) if args.resume and args.out is not None else {}
     env_id = args.env or info.get("env") or DEFAULT_ENV
     seed = args.seed if args.seed is not None else int(info.get("seed", 0))
     safe_env = env_id.replace("/", "_").replace(":", "_")
     out = pathlib.Path(args.out) if args.out is not None else pathlib.Path("runs") / f"hlsl-{safe_env}-seed{seed}"
     _check_env_id(env_id)
-    checkpoints, tb = out / "checkpoints", out / "tb"
-    model_file = out / "model.zip"
-    holds_run = model_file.exists() or checkpoints.exists()
-
-    if args.resume:
-        start = _newest_checkpoint(checkpoints)
-        if start is None:
-            raise CLIError(
-                f"nothing to resume in {str(out)!r}: no checkpoints/latest.zip or checkpoints/interrupted.zip"
-            )
-        from sb3_hlsl.hlsl.hlsl import check_hlsl_zip
-
-        try:
-            check_hlsl_zip(start)
-        except (FileNotFoundError, ValueError) as err:
-            raise CLIError(str(err)) from None
-        model = _load_model(start, env=_train_env(env_id), checkpoint_dir=str(checkpoints), tensorboard_log=str(tb))
-        t = model.trainer
-        if t.done:
-            print(f"the run in {out} has already finished its schedule ({start.relative_to(out)}); "
-                  "writing model.zip and the report", flush=True)
-        else:
-            print(f"resuming {out} from {start.relative_to(out)}: phase {t.phase_index + 1}/{len(t.schedule)}, "
-                  f"{model.num_timesteps} env steps so far", flush=True)
-    else:
-        if holds_run and not args.force:
-            raise CLIError(
-                f"{str(out)!r} already holds a run (model.zip or checkpoints/); continue it with --resume or start "
-                "over with --force"
-            )
-        try:
-            grid = {} if args.grid_points is None else {"grid_points_per_dim": args.grid_points}
-            model = HLSL(
-                _train_env(env_id), n_levels=args.levels, schedule=args.schedule, seed=seed, verbose=0,
-                checkpoint_dir=str(checkpoints), tensorboard_log=str(tb), **grid,
-            )
-        except (ValueError, TypeError) as err:
-            raise CLIError(str(err).splitlines()[0]) from None
-        if args.force:  # only once the new run is known to start: a stale checkpoint must not be resumed later
-            shutil.rmtree(checkpoints, ignore_errors=True)
-            if model_file.exists():
-                model_file.unlink()
-        out.mkdir(parents=True, exist_ok=True)
-        run = {"env": env_id, "seed": seed, "levels": args.levels, "schedule": args.schedule,
-               "grid_points": args.grid_points}
-        (out / RUN_FILE).write_text(json.dumps(run, indent=2) + "\n")
-        print(f"training HLSL on {env_id} (seed {seed}, {args.levels} levels, {args.schedule} schedule: "
-              f"{len(model.schedule)} phases) in {out}", flush=True)
-        print(f"follow it with: tensorboard --logdir {shlex.quote(str(tb))}", flush=True)
+    if holds_sweep(out):
+        raise CLIError(f"{str(out)!r} holds a multi-seed run (seed_*/ folders): continue it with "
+                       "'train --seeds ... --resume', or pick another --out")
+    spec = _run_spec(args, env_id, seed)
+    try:
+        model = open_run(out, spec, resume=args.resume, force=args.force, log=lambda line: print(line, flush=True))
+    except RunFolderError as err:
+        raise CLIError(str(err)) from None
+    if not args.resume:
+        print(f"follow it with: tensorboard --logdir {shlex.quote(str(out / TENSORBOARD))}", flush=True)
 
     progress = not args.no_progress and _progress_available()
     if not args.no_progress and not progress:
@@ -354,26 +326,62 @@ def _cmd_train(args: argparse.Namespace) -> int:
             )
     except KeyboardInterrupt:
         again = f"{PROG} train --out {shlex.quote(str(out))} --resume"
-        print(f"{PROG}: interrupted; {checkpoints / 'interrupted.zip'} holds the last completed iteration. "
+        print(f"{PROG}: interrupted; {out / CHECKPOINTS / 'interrupted.zip'} holds the last completed iteration. "
               f"Resume with: {again}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except TrainingDivergedError as err:
         raise CLIError(f"training diverged: {str(err).splitlines()[0]}", EXIT_FAILED) from None
 
-    model.save(model_file)
-    print(f"model: {model_file}  ({model.num_timesteps} env steps)", flush=True)
-    if args.no_report:
-        return EXIT_OK
-    from sb3_hlsl.evaluation.report import write_report
-
+    model_file = out / MODEL_FILE
     try:
-        report = write_report(model.hierarchy, out, env_id, model_path=model_file,
-                              grid_points=args.report_grid, atlas_points=args.atlas_grid)
+        outcome = finish_run(model, out, spec)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted while writing the report; the model is saved: "
               f"{PROG} report {shlex.quote(str(model_file))}", file=sys.stderr)
         return EXIT_INTERRUPTED
-    _print_report(report)
+    print(f"model: {model_file}  ({model.num_timesteps} env steps)", flush=True)
+    if outcome.report is not None:
+        _print_report(outcome.report)
+    return EXIT_OK
+
+
+def _cmd_train_seeds(args: argparse.Namespace) -> int:
+    from sb3_hlsl.runs.sweep import SweepError, train_seeds
+
+    if args.seed is not None:
+        raise CLIError("give either --seed (one run) or --seeds (several), not both")
+    info: dict[str, Any] = {}
+    if args.resume and args.out is not None:
+        from sb3_hlsl.runs.sweep import read_sweep_file
+
+        info = read_sweep_file(args.out)
+    env_id = args.env or info.get("env") or DEFAULT_ENV
+    safe_env = env_id.replace("/", "_").replace(":", "_")
+    out = pathlib.Path(args.out) if args.out is not None else pathlib.Path("runs") / f"hlsl-{safe_env}-seeds"
+    _check_env_id(env_id)
+    spec = _run_spec(args, env_id, 0)
+    progress = "bars" if not args.no_progress and _progress_available() and sys.stderr.isatty() else "lines"
+    try:
+        board, _ = train_seeds(
+            spec, args.seeds, out, backend=args.backend, workers=args.workers, ray_address=args.ray_address,
+            select=args.select, resume=args.resume, force=args.force, progress=progress,
+            max_retries=args.max_retries, load_best=False,
+        )
+    except SweepError as err:
+        raise CLIError(str(err), err.code) from None
+    except KeyboardInterrupt:
+        again = f"{PROG} train --seeds {' '.join(map(str, args.seeds))} --out {shlex.quote(str(out))} --resume"
+        print(f"{PROG}: interrupted; every seed kept its checkpoints. Resume with: {again}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(board.markdown_table())
+    print(f"leaderboard: {out / 'leaderboard.md'}", flush=True)
+    if board.best is not None:
+        print(f"best: seed {board.best.seed} -> {out / 'best' / MODEL_FILE}", flush=True)
+    if board.failed:
+        again = f"{PROG} train --seeds {' '.join(map(str, args.seeds))} --out {shlex.quote(str(out))} --resume"
+        print(f"{PROG}: {len(board.failed)} of {len(board.records)} seeds did not finish "
+              f"({', '.join(str(r.seed) for r in board.failed)}); re-run them with: {again}", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 

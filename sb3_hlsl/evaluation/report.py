@@ -34,6 +34,7 @@ from sb3_hlsl.evaluation.atlas import (
     save_png,
     skill_atlas_image,
 )
+from sb3_hlsl.evaluation.score import selection_score
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
@@ -162,6 +163,11 @@ def markdown_report(
         "",
         metrics_table(metrics),
         "",
+        f"Selection score (how `sb3-hlsl train --seeds` ranks seeds): **{metrics['selection_score']:.3f}** "
+        + ("= lowest success rate over the levels x ln(1 + top-level travel std)."
+           if metrics[f"level_{metrics['n_levels']}"].get("travel_std") is not None
+           else "= lowest success rate over the levels (the env declares no position, so no travel term)."),
+        "",
     ]
     if notes:
         lines += ["> " + note for note in notes] + [""]
@@ -242,6 +248,7 @@ def write_report(
         except DependencyNotInstalled as err:
             notes.append(f"pictures skipped: {err}")
             draw = False
+    metrics["selection_score"] = selection_score(metrics)
     metrics_path = out / "metrics.json"
     metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
     markdown_path = out / "report.md"

@@ -3,7 +3,7 @@
 :meth:`~sb3_hlsl.training.trainer.HLSLTrainer.run` is the one training loop. ``HLSL.learn``
 drives it through :class:`SB3Hooks`: every iteration opens with ``callback.on_rollout_start``,
 every gradient step feeds SB3's logger, and every iteration end (a safe point) logs, checkpoints,
-calls ``callback.on_step`` (False stops training there) and snapshots the model, so an interrupt
+snapshots the model and calls ``callback.on_step`` (False stops training there), so an interrupt
 or a divergence rolls back to a resumable state. ``num_timesteps`` counts primitive env steps.
 """
 
@@ -123,11 +123,13 @@ class SB3Hooks(TrainerHooks):
             model.dump_logs()
         if record.phase_done:
             model._checkpoint_phase(record)
+        # The safe point comes before the callback: an interrupt inside it must not roll back past a
+        # checkpoint already written (interrupted.zip would then be older than latest.zip).
+        model._snapshot()
         self.callback.update_locals({"record": record})
         if not self.callback.on_step():
             self.callback_stopped = True
         self.callback.on_rollout_end()
-        model._snapshot()
 
     def _log(self, record: IterationRecord) -> None:
         model, logger = self.model, self.model.logger

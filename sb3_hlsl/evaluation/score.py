@@ -1,0 +1,74 @@
+"""One number per trained model, for picking the best of several seeds.
+
+HLSL's outcome varies a lot with the seed (docs/benchmarks.md), so a sweep trains several and
+keeps the best. The score is computed from a report's ``metrics.json`` (the same numbers
+``sb3-hlsl report`` prints), so any saved model can be scored after the fact:
+
+    score = survival * ln(1 + spread)
+
+- ``survival``: the lowest success rate over the levels (share of grid skills that keep the pole
+  up for their level's whole horizon). A hierarchy is only as usable as its weakest level: a level
+  that falls makes every level above it fall too.
+- ``spread``: the top level's travel std (cart displacement across grid skills, in the env's
+  position units; metres for CartPole-mod). Skills that all do the same thing are worth little
+  however well they survive. The logarithm keeps a model with very long travels from outranking
+  one that survives better: going from 5 m to 10 m of spread is worth as much as from 10 m to 20 m.
+
+Envs without a declared position (no travel metrics) are scored by survival alone. Once the skill
+repertoire metrics of issue 12 (distinguishable skills, steadiness) exist they belong here too.
+
+Any other per-level number can rank a sweep instead: ``level_<L>.<key>`` with a key of
+``metrics.json`` (higher is better), e.g. ``level_3.travel_range``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from typing import Any
+
+__all__ = ["DEFAULT_SELECT", "SELECTABLE_KEYS", "check_select", "metric_value", "selection_score"]
+
+#: the name of the default selection score
+DEFAULT_SELECT = "score"
+#: per-level keys a sweep can be ranked by (all: higher is better)
+SELECTABLE_KEYS = ("success_rate", "median_length", "mean_length", "travel_range", "travel_std")
+
+
+def selection_score(metrics: dict[str, Any]) -> float:
+    """``survival * ln(1 + spread)`` of a report's metrics (see the module docstring); survival alone without travel."""
+    n_levels = int(metrics["n_levels"])
+    levels = [metrics[f"level_{level}"] for level in range(1, n_levels + 1)]
+    survival = min(float(entry["success_rate"]) for entry in levels)
+    spread = levels[-1].get("travel_std")
+    if spread is None:
+        return survival
+    return survival * math.log1p(max(float(spread), 0.0))
+
+
+def check_select(select: str, n_levels: int | None = None) -> str:
+    """``select`` if it names a score (``score`` or ``level_<L>.<key>``), else a ValueError that names the choices."""
+    if select == DEFAULT_SELECT:
+        return select
+    level_text, _, key = select.partition(".")
+    names = [DEFAULT_SELECT, *(f"level_{L}.{k}" for L in range(1, (n_levels or 3) + 1) for k in SELECTABLE_KEYS)]
+    valid = level_text.startswith("level_") and level_text[6:].isdigit() and key in SELECTABLE_KEYS
+    if valid and n_levels is not None and not 1 <= int(level_text[6:]) <= n_levels:
+        raise ValueError(f"cannot select by {select!r}: the models have levels 1 to {n_levels}")
+    if not valid:
+        close = difflib.get_close_matches(select, names, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ValueError(
+            f"cannot select by {select!r}: {hint}use 'score' or level_<L>.<key> with a key of "
+            f"{', '.join(SELECTABLE_KEYS)}"
+        )
+    return select
+
+
+def metric_value(metrics: dict[str, Any], select: str = DEFAULT_SELECT) -> float | None:
+    """The value ``select`` ranks by (higher is better); None where the metrics lack it."""
+    if select == DEFAULT_SELECT:
+        return selection_score(metrics)
+    level_text, _, key = select.partition(".")
+    value = metrics.get(level_text, {}).get(key)
+    return None if value is None else float(value)
