@@ -290,11 +290,14 @@ def _run_spec(args: argparse.Namespace, env_id: str, seed: int) -> RunSpec:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from sb3_hlsl.runs.sweep import holds_sweep, read_sweep_file
+
+    if args.seeds is None and args.resume and args.out is not None and holds_sweep(args.out):
+        args.seeds = read_sweep_file(args.out).get("seeds") or None  # --resume of a sweep: its own seeds
     if args.seeds is not None:
         return _cmd_train_seeds(args)
     from sb3_hlsl.hlsl.callbacks import IterationPrinter
     from sb3_hlsl.hlsl.hlsl import TrainingDivergedError
-    from sb3_hlsl.runs.sweep import holds_sweep
 
     # On --resume with --out, the run's own env and seed (run.json) are the defaults.
     info = read_run_file(args.out) if args.resume and args.out is not None else {}
@@ -305,7 +308,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     _check_env_id(env_id)
     if holds_sweep(out):
         raise CLIError(f"{str(out)!r} holds a multi-seed run (seed_*/ folders): continue it with "
-                       "'train --seeds ... --resume', or pick another --out")
+                       f"'{PROG} train --out {shlex.quote(str(out))} --resume', or pick another --out")
     spec = _run_spec(args, env_id, seed)
     try:
         model = open_run(out, spec, resume=args.resume, force=args.force, log=lambda line: print(line, flush=True))

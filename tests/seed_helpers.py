@@ -14,13 +14,16 @@ class AfterPhase(BaseCallback):
     """In seed ``seed``'s first attempt, once phase ``phase`` has ended (its checkpoint written): act.
 
     ``action``: ``"pause"`` writes the worker's pid to ``flag_dir/seed<k>.pid`` and waits to be
-    killed; ``"interrupt_driver"`` sends SIGINT to the driver (a Ctrl-C that reaches only it).
+    killed; ``"interrupt_driver"`` sends SIGINT to the driver (a Ctrl-C that reaches only it):
+    ``driver_pid``, or the worker's parent (the local backend's driver).
     Other seeds sleep ``others_sleep`` seconds after each iteration, so they are still running then.
     A later attempt of the seed (the pid file exists) goes on untouched.
     """
 
-    def __init__(self, seed: int, phase: int, flag_dir: str, action: str = "pause", others_sleep: float = 0.0):
+    def __init__(self, seed: int, phase: int, flag_dir: str, action: str = "pause", others_sleep: float = 0.0,
+                 driver_pid: int | None = None):
         super().__init__()
+        self.driver_pid = driver_pid
         self.seed, self.phase, self.flag_dir, self.action = seed, phase, pathlib.Path(flag_dir), action
         self.others_sleep = others_sleep
 
@@ -38,5 +41,5 @@ class AfterPhase(BaseCallback):
         if self.action == "pause":
             time.sleep(600)
         elif self.action == "interrupt_driver":
-            os.kill(os.getppid(), signal.SIGINT)
+            os.kill(self.driver_pid or os.getppid(), signal.SIGINT)
         return True

@@ -554,7 +554,7 @@ def test_make_batch_env_dispatch() -> None:
     with pytest.raises(ValueError, match="no spec"):
         make_batch_env(ToyEnv6x3(), 2)
 
-    cartpole = EnvDescriptor((1, 2, 3), position_dim=0, angle_dim=2, angle_limit=math.pi / 4)
+    cartpole = EnvDescriptor((1, 2, 3), position_dim=0, angle_dim=2, angle_limit=math.pi / 4, velocity_dim=1)
     assert env_descriptor(gym.make(TRAIN_ID)) == cartpole  # through the TimeLimit/OrderEnforcing wrappers
     assert env_descriptor(TRAIN_ID) == env_descriptor(fast) == fast.hlsl_descriptor == cartpole
     assert env_descriptor("CartPole-mod-eval").angle_limit == pytest.approx(math.radians(50.0))

@@ -136,14 +136,44 @@ def test_ctrl_c_stops_every_worker_with_resumable_checkpoints(tmp_path: pathlib.
         saved = out / f"seed_{seed}" / "checkpoints" / "interrupted.zip"
         saved_at[seed] = HLSL.load(saved).trainer.phase_index
     assert saved_at[0] == 2  # seed 0 was stopped after its phase 1 had ended
-    assert main(["train", "--seeds", "0", "1", "--out", str(out), "--resume", "--no-progress"]) == 0
+    assert main(["train", "--out", str(out), "--resume", "--no-progress"]) == 0  # the sweep's own seeds
     for seed in (0, 1):
         result = _result(out, seed)
         assert result["status"] == "done" and result["start_phase"] == saved_at[seed], result
         assert [a["status"] for a in result["attempts"]] == ["interrupted", "done"]
 
 
+def test_progress_bars_show_every_seed(capsys: pytest.CaptureFixture[str]):
+    pytest.importorskip("tqdm")
+    from sb3_hlsl.runs.progress import SweepProgress
+
+    shown = SweepProgress([4, 7], "bars")
+    shown.on_message(4, {"event": "start", "pid": 1, "start_phase": 0, "n_phases": 19, "iterations_done": 0,
+                         "iterations_total": 80, "env_steps": 0})
+    shown.on_message(4, {"event": "iteration", "phase": 2, "n_phases": 19, "level": 1, "iteration": 1,
+                         "env_steps": 2_500_000, "iterations_done": 12, "iterations_total": 80,
+                         "success_rate": 1.0, "phase_done": True})
+    shown.on_result(7, {"status": "failed", "error": "worker killed by SIGKILL", "wall_seconds": 3.0})
+    shown.close()
+    err = capsys.readouterr().err
+    assert "seed 4" in err and "12/80" in err and "phase 3/19 L1 2.5M steps" in err
+    assert "seed 7" in err and "failed: worker killed by SIGKILL" in err
+    assert "seeds finished" in err
+
+
 # ---------------------------------------------------------------------------------------------- Ray
+@needs_ray
+def test_ray_backend_starts_and_stops_ray_itself(tmp_path: pathlib.Path):
+    import ray
+
+    if ray.is_initialized():
+        pytest.skip("Ray is already running in this process")
+    board, _ = train_seeds("CartPole-mod", [5], tmp_path / "sweep", backend="ray", workers=1, load_best=False,
+                           **TINY_SWEEP)
+    assert board.best is not None and board.best.seed == 5
+    assert not ray.is_initialized()  # the Ray it started is shut down again
+
+
 @pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray")
@@ -243,3 +273,18 @@ def test_train_seeds_refuses_an_env_object(tmp_path: pathlib.Path):
         train_seeds("CartPole-mod", [1, 1], tmp_path / "o")
     with pytest.raises(SweepError, match="no seeds"):
         train_seeds("CartPole-mod", [], tmp_path / "o")
+
+
+@needs_ray
+def test_ray_ctrl_c_cancels_the_seeds_with_resumable_checkpoints(tmp_path: pathlib.Path, local_ray: Any):
+    out, flags = tmp_path / "sweep", tmp_path / "flags"
+    flags.mkdir()
+    interrupt = AfterPhase(seed=0, phase=1, flag_dir=str(flags), action="interrupt_driver", others_sleep=1.0,
+                           driver_pid=os.getpid())
+    with pytest.raises(KeyboardInterrupt):
+        train_seeds("CartPole-mod", [0, 1], out, backend="ray", callback=interrupt, **TINY_SWEEP)
+    saved = out / "seed_0" / "checkpoints" / "interrupted.zip"
+    assert _result(out, 0)["status"] == "interrupted" and saved.is_file()
+    assert HLSL.load(saved).trainer.phase_index == 2
+    assert main(["train", "--seeds", "0", "1", "--out", str(out), "--resume", "--no-progress", "--backend", "ray"]) == 0
+    assert _result(out, 0)["start_phase"] == 2 and _result(out, 0)["status"] == "done"

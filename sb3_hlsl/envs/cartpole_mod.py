@@ -51,9 +51,13 @@ RESET_BOUND = 0.05
 
 
 def cartpole_descriptor(theta_threshold_radians: float) -> EnvDescriptor:
-    """CartPole-mod's facts for HLSL: x (dim 0) is hidden from the networks and measures travel."""
+    """CartPole-mod's facts for HLSL: x (dim 0) is hidden from the networks and measures travel; x_dot is dim 1."""
     return EnvDescriptor(
-        network_obs_indices=NETWORK_OBS_INDICES, position_dim=0, angle_dim=2, angle_limit=float(theta_threshold_radians)
+        network_obs_indices=NETWORK_OBS_INDICES,
+        position_dim=0,
+        angle_dim=2,
+        angle_limit=float(theta_threshold_radians),
+        velocity_dim=1,
     )
 
 
@@ -155,7 +159,7 @@ class CartPoleModEnv(gym.Env[np.ndarray, np.int64]):
 
     @property
     def hlsl_descriptor(self) -> EnvDescriptor:
-        """The networks see (x_dot, theta, theta_dot); x is the travel, theta the pole angle."""
+        """The networks see (x_dot, theta, theta_dot); x is the travel, x_dot its velocity, theta the pole angle."""
         return cartpole_descriptor(self.theta_threshold_radians)
 
     #: frame size, as Gymnasium's CartPole

@@ -2,8 +2,9 @@
 
 HLSL itself needs only one fact an env's spaces do not give: which observation dimensions the
 networks see (CartPole-mod hides the cart position, so skills cannot key on where the cart is).
-The evaluation needs three more: where the position lives (for travel metrics), where the
-pole angle lives and how far it may go (for the atlas). An env declares them in a
+The evaluation needs more: where the position lives (for travel metrics), where its velocity
+lives (for the steadiness metrics: holding still, cruising at a speed), where the pole angle lives
+and how far it may go (for the atlas and the hold-still band). An env declares them in a
 :class:`EnvDescriptor` class attribute or property named ``hlsl_descriptor``; every other env
 gets :meth:`EnvDescriptor.generic`, which claims nothing it cannot know (all dimensions seen, no
 position, no angle), so no plot or metric ever mislabels a dimension of an unknown env.
@@ -34,12 +35,16 @@ class EnvDescriptor:
     :param angle_dim: observation dimension of a pole angle (drawn in the atlas), or None.
     :param angle_limit: the angle, in radians, at which the episode ends (normalises the atlas),
         or None when there is no limit.
+    :param velocity_dim: observation dimension of the velocity of ``position_dim`` (the repertoire
+        metrics' hold-still and cruise shares are measured on it), or None when the env declares
+        none. Last, and optional, so that every positional constructor call stays valid.
     """
 
     network_obs_indices: tuple[int, ...]
     position_dim: int | None = None
     angle_dim: int | None = None
     angle_limit: float | None = None
+    velocity_dim: int | None = None
 
     def __post_init__(self) -> None:
         indices = tuple(int(i) for i in self.network_obs_indices)
@@ -49,7 +54,7 @@ class EnvDescriptor:
                 f"got {self.network_obs_indices!r}"
             )
         object.__setattr__(self, "network_obs_indices", indices)
-        for name in ("position_dim", "angle_dim"):
+        for name in ("position_dim", "angle_dim", "velocity_dim"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 0):
                 raise ValueError(f"{name} must be None or a non-negative observation index, got {value!r}")
@@ -64,7 +69,7 @@ class EnvDescriptor:
     def check(self, obs_dim: int) -> EnvDescriptor:
         """Raise a clear error when an index does not exist in a ``obs_dim``-dimensional observation."""
         named = {"network_obs_indices": max(self.network_obs_indices), "position_dim": self.position_dim,
-                 "angle_dim": self.angle_dim}
+                 "angle_dim": self.angle_dim, "velocity_dim": self.velocity_dim}
         for name, index in named.items():
             if index is not None and index >= obs_dim:
                 raise ValueError(
