@@ -312,14 +312,22 @@ def test_sb3_checkpoint_callback(trained_weights, tmp_path) -> None:
 
 # ---------------------------------------------------------------------------------------------- interrupts
 def test_keyboard_interrupt_from_callback(trained_weights, tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
-    recorder = RecorderCallback(raise_at=3)
+    def interrupt_at_third(n: int) -> None:
+        if n == 3:
+            raise KeyboardInterrupt
+
+    recorder = RecorderCallback(after_step=interrupt_at_third)
     model = tiny_model(checkpoint_dir=tmp_path)
     with pytest.raises(KeyboardInterrupt):
         model.learn(callback=recorder)
     assert "interrupted" in capsys.readouterr().err
     path = tmp_path / "interrupted.zip"
     assert path.exists()
-    # the model and the checkpoint are the state after the last completed iteration (the 2nd)
+    # The callback runs after the iteration's safe point (its checkpoint and snapshot), so the model
+    # and interrupted.zip are the state after the 3rd iteration, the one whose callback raised: never
+    # older than the phase checkpoint latest.zip written just before.
+    assert len(recorder.weights) == 3
+    assert HLSL.load(tmp_path / "latest.zip").trainer.phase_index <= HLSL.load(path).trainer.phase_index
     assert_same_weights(policy_weights(model), recorder.weights[-1])
     assert position(model) == recorder.positions[-1]
     interrupted = HLSL.load(path)
