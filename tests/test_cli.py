@@ -39,8 +39,11 @@ def _check_report(folder: pathlib.Path, env: str = "CartPole-mod") -> dict:
         assert 0.0 <= entry["success_rate"] <= 1.0
         assert entry["n_skills"] == 16 and entry["horizon"] == (7, 70, 490)[level - 1]
         assert entry["travel_range"] is not None
+        repertoire = entry["repertoire"]  # issue 12's measures, by the same code as the benchmarks
+        assert 1.0 <= repertoire["n_eff"] <= 16.0 + 1e-6 and repertoire["n_skills_probed"] == 16
+        assert 0.0 <= repertoire["survival_reset"] <= 1.0 and repertoire["mu_var_0"] >= 0.0
     report = (folder / "report.md").read_text()
-    assert "| level |" in report
+    assert "| level |" in report and "## Skill repertoire per level" in report and "N_eff" in report
     for level in LEVELS:
         for name in (f"atlas_level{level}.png", f"latent_map_level{level}.png"):
             assert _non_empty(folder / name), name

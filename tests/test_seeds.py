@@ -15,6 +15,7 @@ import threading
 import time
 from typing import Any
 
+import gymnasium as gym
 import pytest
 import torch
 from seed_helpers import AfterPhase
@@ -22,6 +23,7 @@ from seed_helpers import AfterPhase
 from sb3_hlsl import HLSL, train_seeds
 from sb3_hlsl.cli import main
 from sb3_hlsl.evaluation.score import selection_score
+from sb3_hlsl.runs import SweepError
 
 #: the settings of every sweep here
 TINY_SWEEP: dict[str, Any] = {"schedule": "quick", "grid_points_per_dim": 3, "report_grid": 4, "images": False,
@@ -263,10 +265,6 @@ def test_out_holding_a_single_seed_run_is_refused(tmp_path: pathlib.Path, capsys
 
 
 def test_train_seeds_refuses_an_env_object(tmp_path: pathlib.Path):
-    import gymnasium as gym
-
-    from sb3_hlsl.runs import SweepError
-
     with pytest.raises(SweepError, match="registered env id"):
         train_seeds(gym.make("CartPole-mod"), [0], tmp_path / "o")
     with pytest.raises(SweepError, match="more than once"):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import os
 import pathlib
 from dataclasses import dataclass, field
@@ -34,6 +35,7 @@ from sb3_hlsl.evaluation.atlas import (
     save_png,
     skill_atlas_image,
 )
+from sb3_hlsl.evaluation.repertoire import repertoire_metrics
 from sb3_hlsl.evaluation.score import selection_score
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
@@ -43,6 +45,7 @@ from sb3_hlsl.training.diagnostics import DEFAULT_GRID_POINTS, SkillMetrics, ski
 
 __all__ = [
     "LEVEL_KEYS",
+    "REPERTOIRE_COLUMNS",
     "Report",
     "evaluate_level",
     "markdown_report",
@@ -73,6 +76,23 @@ _HEADERS = {
     "n_skills": "skills",
     "horizon": "horizon",
 }
+
+
+#: the repertoire table's columns: (header, key of metrics.json's level_L.repertoire, format)
+REPERTOIRE_COLUMNS = (
+    ("N_eff", "n_eff", "{:.1f}"),
+    ("chance", "n_eff_chance", "{:.1f}"),
+    ("Var(mu) 0", "mu_var_0", "{:.3f}"),
+    ("Var(mu) 1", "mu_var_1", "{:.3f}"),
+    ("sigma 0", "sigma_mean_0", "{:.2f}"),
+    ("sigma 1", "sigma_mean_1", "{:.2f}"),
+    ("survive reset", "survival_reset", "{:.0%}"),
+    ("survive warm", "survival_warm", "{:.0%}"),
+    ("consistency", "consistency", "{:.2f}"),
+    ("hold still", "hold_still_best", "{:.0%}"),
+    ("cruise -1", "cruise_-1.0", "{:.0%}"),
+    ("cruise +1", "cruise_+1.0", "{:.0%}"),
+)
 
 
 @dataclass
@@ -142,6 +162,30 @@ def metrics_table(metrics: dict[str, Any]) -> str:
     return "\n".join([line(header), rule, *(line(r) for r in rows)])
 
 
+def repertoire_table(metrics: dict[str, Any]) -> str:
+    """The per-level repertoire metrics (issue 12) as an aligned Markdown table; '' if none were measured."""
+    n_levels = int(metrics["n_levels"])
+    entries = [metrics[f"level_{level}"].get("repertoire") for level in range(1, n_levels + 1)]
+    if not any(entries):
+        return ""
+    header = ["level", *(h for h, _, _ in REPERTOIRE_COLUMNS)]
+    rows = []
+    for level, entry in enumerate(entries, 1):
+        entry = entry or {}
+        cells = [str(level)]
+        for _, key, fmt in REPERTOIRE_COLUMNS:
+            value = entry.get(key)
+            cells.append("-" if value is None else fmt.format(float(value)))
+        rows.append(cells)
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths)) + " |"
+
+    rule = "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|"
+    return "\n".join([line(header), rule, *(line(r) for r in rows)])
+
+
 def markdown_report(
     metrics: dict[str, Any], images: dict[int, dict[str, pathlib.Path]], out_dir: pathlib.Path, notes: list[str]
 ) -> str:
@@ -169,6 +213,23 @@ def markdown_report(
            else "= lowest success rate over the levels (the env declares no position, so no travel term)."),
         "",
     ]
+    repertoire = repertoire_table(metrics)
+    if repertoire:
+        lines += [
+            "## Skill repertoire per level",
+            "",
+            "A 4 x 4 percentile grid of skills, each run from 40 random reset states (and again from warm states, "
+            "where a uniformly random skill of the level left the cart), plus a 9 x 9 grid of the SkillWrapper's "
+            "action box for steadiness (docs/benchmarks.md, 'Skill repertoire'). N_eff: distinguishable skills of "
+            "16 (held-out classifier on behaviour features; chance: the same with labels permuted). Var(mu), "
+            "sigma: the encoder's posterior-mean variance and mean sigma per latent dimension (sigma 1 = the "
+            "dimension carries nothing). consistency: a skill's travel spread across start states over the "
+            "spread between skills (lower is better). hold still / cruise: the best skill's share of steps "
+            "with |x_dot| < 0.3 and |theta| < 0.2, or within 0.25 m/s of -1 / +1 m/s.",
+            "",
+            repertoire,
+            "",
+        ]
     if notes:
         lines += ["> " + note for note in notes] + [""]
     for level in sorted(images):
@@ -202,6 +263,7 @@ def write_report(
     atlas_points: int = DEFAULT_ATLAS_POINTS,
     seed: int = 0,
     images: bool = True,
+    repertoire: bool = True,
 ) -> Report:
     """Measure every level of ``hierarchy`` on ``env_id`` and write metrics.json, report.md and the pictures.
 
@@ -211,6 +273,8 @@ def write_report(
     :param grid_points: metrics (and latent map) grid points per latent dimension (20: the training grid).
     :param atlas_points: atlas grid points per latent dimension (7: 49 readable panels).
     :param images: False writes only the numbers (no Matplotlib needed).
+    :param repertoire: also measure each level's skill repertoire (:mod:`~sb3_hlsl.evaluation.repertoire`,
+        seconds per level) into ``level_L.repertoire``.
     """
     if grid_points < 1 or atlas_points < 1:
         raise ValueError(f"grid sizes must be >= 1, got grid_points={grid_points}, atlas_points={atlas_points}")
@@ -233,6 +297,11 @@ def write_report(
         result, batch = evaluate_level(hierarchy, level, env_id, grid_points, seed, descriptor)
         values = result.to_dict()
         metrics[f"level_{level}"] = {key: values.get(key) for key in LEVEL_KEYS}
+        if repertoire:
+            measured = repertoire_metrics(hierarchy, level, env_id, seed=seed, descriptor=descriptor).to_dict()
+            # strict JSON: an infinite consistency (no skill's mean travel differs) is written as null
+            finite = {k: (v if math.isfinite(v) else None) for k, v in measured.items()}
+            metrics[f"level_{level}"]["repertoire"] = finite
         if not draw:
             continue
         try:
