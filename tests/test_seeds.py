@@ -286,3 +286,21 @@ def test_ray_ctrl_c_cancels_the_seeds_with_resumable_checkpoints(tmp_path: pathl
     assert HLSL.load(saved).trainer.phase_index == 2
     assert main(["train", "--seeds", "0", "1", "--out", str(out), "--resume", "--no-progress", "--backend", "ray"]) == 0
     assert _result(out, 0)["start_phase"] == 2 and _result(out, 0)["status"] == "done"
+
+
+def test_selection_score_has_the_documented_terms():
+    import math
+
+    def level(rate: float, std: float | None, n_eff: float | None = None) -> dict[str, Any]:
+        entry: dict[str, Any] = {"success_rate": rate, "travel_std": std}
+        if n_eff is not None:
+            entry["repertoire"] = {"n_eff": n_eff, "n_skills_probed": 16}
+        return entry
+
+    plain = {"n_levels": 3, "level_1": level(1.0, 0.1), "level_2": level(0.9, 1.0), "level_3": level(0.95, 9.0)}
+    assert selection_score(plain) == pytest.approx(0.9 * math.log(10.0))  # weakest level x ln(1 + top spread)
+    rich = {"n_levels": 3, "level_1": level(1.0, 0.1, 4.0), "level_2": level(0.9, 1.0, 8.0),
+            "level_3": level(0.95, 9.0, 4.0)}
+    assert selection_score(rich) == pytest.approx(0.9 * math.log(10.0) * (8 / 16 + 4 / 16) / 2)  # levels >= 2
+    no_position = {"n_levels": 1, "level_1": level(0.8, None, 16.0)}
+    assert selection_score(no_position) == pytest.approx(0.8)

@@ -56,6 +56,10 @@ def test_scalar_tags(logged_run) -> None:
         expected |= {f"data/level_{level}/{key}" for key in ("argmax", "repulsion", "cutoff")}
     assert expected <= scalars, sorted(expected - scalars)
     assert "data/level_1/pairs" in scalars
+    for level in (1, 2, 3):  # the repertoire, measured at every phase end
+        expected |= {f"repertoire/level_{level}/{key}"
+                     for key in ("n_eff", "n_eff_chance", "mu_var_0", "mu_var_1", "survival_reset", "consistency")}
+    assert expected <= scalars, sorted(expected - scalars)
     # excluded from TensorBoard
     assert "time/total_timesteps" not in scalars and "train/n_updates" not in scalars
 
@@ -127,3 +131,16 @@ def test_learn_with_tensorboard_after_load(tmp_path) -> None:
     # SB3 names a continued run's folder after the latest one (HLSL_0 when there is none yet).
     (run_dir,) = sorted((tmp_path / "tb").glob("HLSL_*"))
     assert "train/level" in read_events(run_dir).Tags()["scalars"]
+
+
+def test_repertoire_logging_leaves_training_unchanged(logged_run, tmp_path) -> None:
+    """It runs its own seeded envs and generators: the same seed trains the same weights without it."""
+    from conftest import assert_same_weights, policy_weights
+
+    model, _, _ = logged_run
+    quiet = tiny_model(tensorboard_log=str(tmp_path), log_repertoire=False)
+    quiet.learn()
+    assert_same_weights(policy_weights(model), policy_weights(quiet))
+    scalars = set(read_events(tmp_path / "HLSL_1").Tags()["scalars"])
+    assert "metrics/level_3/success_rate" in scalars
+    assert not any(tag.startswith("repertoire/") for tag in scalars)

@@ -36,7 +36,7 @@ from sb3_hlsl.evaluation.atlas import (
     skill_atlas_image,
 )
 from sb3_hlsl.evaluation.repertoire import repertoire_metrics
-from sb3_hlsl.evaluation.score import selection_score
+from sb3_hlsl.evaluation.score import SCORE_FORMULA, selection_score
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
@@ -208,9 +208,7 @@ def markdown_report(
         metrics_table(metrics),
         "",
         f"Selection score (how `sb3-hlsl train --seeds` ranks seeds): **{metrics['selection_score']:.3f}** "
-        + ("= lowest success rate over the levels x ln(1 + top-level travel std)."
-           if metrics[f"level_{metrics['n_levels']}"].get("travel_std") is not None
-           else "= lowest success rate over the levels (the env declares no position, so no travel term)."),
+        f"= {SCORE_FORMULA}; a term whose numbers are missing is left out.",
         "",
     ]
     repertoire = repertoire_table(metrics)

@@ -4,7 +4,7 @@ HLSL's outcome varies a lot with the seed (docs/benchmarks.md), so a sweep train
 keeps the best. The score is computed from a report's ``metrics.json`` (the same numbers
 ``sb3-hlsl report`` prints), so any saved model can be scored after the fact:
 
-    score = survival * ln(1 + spread)
+    score = survival * ln(1 + spread) * repertoire
 
 - ``survival``: the lowest success rate over the levels (share of grid skills that keep the pole
   up for their level's whole horizon). A hierarchy is only as usable as its weakest level: a level
@@ -14,8 +14,16 @@ keeps the best. The score is computed from a report's ``metrics.json`` (the same
   however well they survive. The logarithm keeps a model with very long travels from outranking
   one that survives better: going from 5 m to 10 m of spread is worth as much as from 10 m to 20 m.
 
-Envs without a declared position (no travel metrics) are scored by survival alone. Once the skill
-repertoire metrics of issue 12 (distinguishable skills, steadiness) exist they belong here too.
+- ``repertoire``: the mean over levels >= 2 (level 1 in a one-level model) of N_eff / 16, the share
+  of the 16 probe skills that behave distinguishably from 40 start states each
+  (:mod:`~sb3_hlsl.evaluation.repertoire`). Survival and spread are measured from one reset state;
+  this term asks whether the skills are different behaviours, not one behaviour plus noise, and
+  whether both latent dimensions matter (a dead dimension caps it at 4 of 16).
+
+Envs without a declared position (no travel metrics) drop the spread term; reports written
+without the repertoire (``write_report(..., repertoire=False)``, older metrics.json) drop the
+repertoire term. Steadiness (hold-still, cruise) is not in the score yet: no seed of the default
+schedule has a steady skill, so it would not separate them today.
 
 Any other per-level number can rank a sweep instead: ``level_<L>.<key>`` with a key of
 ``metrics.json`` (higher is better), e.g. ``level_3.travel_range``.
@@ -27,7 +35,11 @@ import difflib
 import math
 from typing import Any
 
-__all__ = ["DEFAULT_SELECT", "SELECTABLE_KEYS", "check_select", "metric_value", "selection_score"]
+__all__ = ["DEFAULT_SELECT", "SCORE_FORMULA", "SELECTABLE_KEYS", "check_select", "metric_value", "selection_score"]
+
+#: the score in one line, for reports and leaderboards
+SCORE_FORMULA = ("lowest success rate over the levels x ln(1 + top-level travel std) x mean N_eff/16 of the levels "
+                 ">= 2 (docs/scaling-out.md)")
 
 #: the name of the default selection score
 DEFAULT_SELECT = "score"
@@ -41,9 +53,13 @@ def selection_score(metrics: dict[str, Any]) -> float:
     levels = [metrics[f"level_{level}"] for level in range(1, n_levels + 1)]
     survival = min(float(entry["success_rate"]) for entry in levels)
     spread = levels[-1].get("travel_std")
-    if spread is None:
-        return survival
-    return survival * math.log1p(max(float(spread), 0.0))
+    score = survival if spread is None else survival * math.log1p(max(float(spread), 0.0))
+    upper = levels[1:] or levels
+    repertoires = [entry.get("repertoire") for entry in upper]
+    if all(repertoires):
+        shares = [float(r["n_eff"]) / float(r["n_skills_probed"]) for r in repertoires]  # type: ignore[index]
+        score *= sum(shares) / len(shares)
+    return score
 
 
 def check_select(select: str, n_levels: int | None = None) -> str:

@@ -96,6 +96,8 @@ class SB3Hooks(TrainerHooks):
         # The latent-map image costs about 0.1 s to draw: only when TensorBoard will show it.
         self.draw_latent_map = bool(tensorboard)
         self.writer: Any = tensorboard[0].writer if tensorboard and model.log_gradient_steps else None
+        # A model saved before the option existed has no attribute: it gets the default (on).
+        self.measure_repertoire = bool(tensorboard) and getattr(model, "log_repertoire", True)
 
     def stop_requested(self) -> bool:
         budget_spent = self.budget_end is not None and self.model.num_timesteps >= self.budget_end
@@ -131,6 +133,20 @@ class SB3Hooks(TrainerHooks):
             self.callback_stopped = True
         self.callback.on_rollout_end()
 
+    def _log_repertoire(self, level: int) -> None:
+        """The phase's level, measured as ``sb3-hlsl report`` does (its own seeded envs and generators)."""
+        import math
+
+        from sb3_hlsl.evaluation.repertoire import repertoire_metrics
+
+        env = self.model.trainer.env_template
+        if env is None:  # training needs an env, so this cannot happen mid-learn
+            return
+        measured = repertoire_metrics(self.model.hierarchy, level, env, seed=0)
+        for key, value in measured.to_dict().items():
+            if key not in ("level", "horizon", "n_skills_probed", "n_starts") and math.isfinite(value):
+                self.model.logger.record(f"repertoire/level_{level}/{key}", value)
+
     def _log(self, record: IterationRecord) -> None:
         model, logger = self.model, self.model.logger
         level = record.phase.level
@@ -145,6 +161,8 @@ class SB3Hooks(TrainerHooks):
         for key, value in record.metrics.to_dict().items():
             if key != "level":
                 logger.record(f"metrics/level_{level}/{key}", value)
+        if record.phase_done and self.measure_repertoire:
+            self._log_repertoire(level)
         logger.record("time/sampling_seconds", record.sampling_seconds)
         logger.record("time/training_seconds", record.training_seconds)
         if not self.draw_latent_map:

@@ -90,6 +90,11 @@ class HLSL(BaseAlgorithm):
         ``latest.zip``), for the last good model on divergence and for an interrupted run. None:
         no per-phase checkpoints (an interrupt then saves ``hlsl_interrupted.zip`` in the cwd).
     :param log_gradient_steps: also write per-gradient-step scalars to TensorBoard (x = gradient step).
+    :param log_repertoire: at the end of every phase, measure the trained level's skill repertoire
+        (:mod:`sb3_hlsl.evaluation.repertoire`: distinguishable skills, latent-dimension usage,
+        survival from reset and warm states, consistency, steadiness; 0.1-3 s a phase) and write it
+        to TensorBoard as ``repertoire/level_L/*``. Only with a TensorBoard log; it draws no random
+        numbers from training's generators, so training is the same with or without it.
     :param tensorboard_log: TensorBoard log folder.
     :param policy_kwargs: extra keyword arguments of the policy.
     :param verbose: 0 silent, 1 a line per iteration (and SB3's stdout logger), 2 debug.
@@ -115,6 +120,7 @@ class HLSL(BaseAlgorithm):
         n_level2_cycles: int | None = None,
         checkpoint_dir: str | os.PathLike | None = None,
         log_gradient_steps: bool = True,
+        log_repertoire: bool = True,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         verbose: int = 0,
@@ -152,6 +158,7 @@ class HLSL(BaseAlgorithm):
         self.schedule = resolve_schedule(schedule, hierarchy_config.n_levels, n_cycles, n_level2_cycles)
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
+        self.log_repertoire = log_repertoire
         super().__init__(
             policy=policy,  # type: ignore[arg-type]
             env=env,  # type: ignore[arg-type]

@@ -17,7 +17,7 @@ import tempfile
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from sb3_hlsl.evaluation.score import DEFAULT_SELECT, metric_value
+from sb3_hlsl.evaluation.score import DEFAULT_SELECT, SCORE_FORMULA, metric_value
 
 __all__ = ["RESULT_FILE", "Leaderboard", "SeedRecord", "seed_folder_name"]
 
@@ -128,7 +128,7 @@ class Leaderboard(list[SeedRecord]):
         best = self.best
         return {
             "select": self.select,
-            "score": "lowest success rate over the levels x ln(1 + top-level travel std) (docs/scaling-out.md)",
+            "score": SCORE_FORMULA,
             "best_seed": None if best is None else best.seed,
             "seeds": [r.to_dict() for r in self],
         }
@@ -173,8 +173,7 @@ class Leaderboard(list[SeedRecord]):
         lines = [
             "# HLSL seeds",
             "",
-            f"Ranked by `{self.select}` (higher is better). The score is the lowest success rate over the "
-            "levels times ln(1 + the top level's travel std); see docs/scaling-out.md.",
+            f"Ranked by `{self.select}` (higher is better). The score: {SCORE_FORMULA}.",
             "",
             self.markdown_table(),
             "",
