@@ -126,6 +126,19 @@ def test_killed_worker_fails_alone_and_resume_continues_it(tmp_path: pathlib.Pat
     assert {row["seed"]: row["status"] for row in board["seeds"]} == {0: "done", 1: "done"}
 
 
+@pytest.fixture
+def ctrl_c_raises():
+    """Python's own SIGINT handler, as in a terminal session.
+
+    A process started in the background by a non-interactive shell (``cmd &``, as CI may run the
+    tests) inherits SIGINT as ignored, and Python then leaves it ignored.
+    """
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.usefixtures("ctrl_c_raises")
 def test_ctrl_c_stops_every_worker_with_resumable_checkpoints(tmp_path: pathlib.Path):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
@@ -274,6 +287,7 @@ def test_train_seeds_refuses_an_env_object(tmp_path: pathlib.Path):
 
 
 @needs_ray
+@pytest.mark.usefixtures("ctrl_c_raises")
 def test_ray_ctrl_c_cancels_the_seeds_with_resumable_checkpoints(tmp_path: pathlib.Path, local_ray: Any):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
