@@ -17,16 +17,13 @@ import gymnasium as gym
 from _downstream import run
 from stable_baselines3 import SAC
 
+from sb3_hlsl.hyperparams import skill_agent_kwargs
+
 
 def make_agent(args: argparse.Namespace, make_env: Callable[[], gym.Env]) -> SAC:
     env = make_env()
-    skill_steps = env.skill_steps  # type: ignore[attr-defined]
-    # One agent step is a whole skill: discount per skill (0.99 per 7 primitive steps); start
-    # learning after a few dozen skills, one gradient step per skill.
-    return SAC(
-        "MlpPolicy", env, learning_starts=50, batch_size=64, buffer_size=100_000, train_freq=1, gradient_steps=1,
-        gamma=0.99 ** (skill_steps / 7), learning_rate=1e-3, seed=args.seed, device="cpu", verbose=0,
-    )
+    # One agent step is a whole skill: discount per primitive step; learning starts after 50 skills.
+    return SAC("MlpPolicy", env, **skill_agent_kwargs(env, "SAC"), seed=args.seed, device="cpu", verbose=0)
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:

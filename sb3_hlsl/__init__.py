@@ -6,6 +6,7 @@ Importing the package registers the ``CartPole-mod`` and ``CartPole-mod-eval`` e
 from sb3_hlsl import envs  # noqa: F401  (registers the environments)
 from sb3_hlsl.envs import BatchCartPoleMod, CartPoleModEnv, EnvDescriptor, make_batch_env
 from sb3_hlsl.hlsl import HLSL, HLSLPolicy, MlpPolicy, TrainingDivergedError
+from sb3_hlsl.hyperparams import skill_agent_kwargs
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.runs import Leaderboard, RunSpec, SeedRecord, train_seeds
 from sb3_hlsl.training.schedule import Phase, build_schedule, default_schedule, quick_schedule
@@ -34,5 +35,6 @@ __all__ = [
     "default_schedule",
     "make_batch_env",
     "quick_schedule",
+    "skill_agent_kwargs",
     "train_seeds",
 ]
