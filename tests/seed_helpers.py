@@ -14,8 +14,8 @@ class AfterPhase(BaseCallback):
     """In seed ``seed``'s first attempt, once phase ``phase`` has ended (its checkpoint written): act.
 
     ``action``: ``"pause"`` writes the worker's pid to ``flag_dir/seed<k>.pid`` and waits to be
-    killed; ``"interrupt_driver"`` sends SIGINT to the driver (a Ctrl-C that reaches only it):
-    ``driver_pid``, or the worker's parent (the local backend's driver).
+    killed; ``"interrupt_driver"`` sends SIGINT to the driver (a Ctrl-C that reaches only it:
+    ``driver_pid``, or the worker's parent, the local backend's driver) and waits to be stopped.
     Other seeds sleep ``others_sleep`` seconds after each iteration, so they are still running then.
     A later attempt of the seed (the pid file exists) goes on untouched.
     """
@@ -42,4 +42,5 @@ class AfterPhase(BaseCallback):
             time.sleep(600)
         elif self.action == "interrupt_driver":
             os.kill(self.driver_pid or os.getppid(), signal.SIGINT)
+            time.sleep(120)  # until the driver stops this worker (however long a loaded machine takes)
         return True
