@@ -45,7 +45,8 @@ def profile_level(model: HLSL, level: int, samples: int, top: int) -> dict[str, 
     optimizer = make_optimizer(hierarchy, level, settings.learning_rate)
     generator = torch.Generator().manual_seed(0)
     kwargs = {"batch_size": settings.batch_size, "clip_value": settings.grad_clip_value,
-              "clip_norm": settings.grad_clip_norm, "mask_padding": settings.fix_mask_padding}
+              "clip_norm": settings.grad_clip_norm, "mask_padding": settings.fix_mask_padding,
+              "free_bits": settings.free_bits}
     train_vae(hierarchy, level, data.select(range(16)), 1, "logistic", optimizer, generator, **kwargs)  # warm-up
 
     times = []

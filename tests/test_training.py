@@ -583,7 +583,8 @@ def nan_batch(level: int, hierarchy: SkillHierarchy, bad_rows: list[int]) -> Tra
 _PAPER = TrainSettings()
 #: train_vae's keyword settings, the paper's values (their one home is TrainSettings)
 TRAIN_VAE_SETTINGS = {"batch_size": _PAPER.batch_size, "clip_value": _PAPER.grad_clip_value,
-                      "clip_norm": _PAPER.grad_clip_norm, "mask_padding": _PAPER.fix_mask_padding}
+                      "clip_norm": _PAPER.grad_clip_norm, "mask_padding": _PAPER.fix_mask_padding,
+                      "free_bits": _PAPER.free_bits}
 
 
 @pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")

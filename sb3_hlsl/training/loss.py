@@ -25,6 +25,7 @@ __all__ = [
     "LossTerms",
     "default_tail_length",
     "elbo_loss",
+    "kl_free_bits",
     "kl_standard_normal",
     "loss_position_weights",
 ]
@@ -159,3 +160,16 @@ def kl_standard_normal(mu: Tensor, logvar: Tensor) -> Tensor:
     :returns: (B,) KL (no free bits: the reference's KL tolerance is 0).
     """
     return -0.5 * torch.sum(1.0 + logvar - mu.pow(2) - torch.exp(logvar), dim=-1)
+
+
+def kl_free_bits(mu: Tensor, logvar: Tensor, free_bits: float) -> Tensor:
+    """Per-sample KL with every latent dimension's term floored at ``free_bits`` nats: (B,).
+
+    ``sum_d max(KL_d, free_bits)``: below the floor a dimension's KL has no gradient, so the loss
+    does not squeeze its posterior onto the prior. ``free_bits == 0`` is :func:`kl_standard_normal`
+    itself (the same float operations, so the reference path is bit for bit unchanged).
+    """
+    if free_bits == 0.0:
+        return kl_standard_normal(mu, logvar)
+    per_dim = -0.5 * (1.0 + logvar - mu.pow(2) - torch.exp(logvar))  # (B, D)
+    return torch.clamp(per_dim, min=free_bits).sum(dim=-1)

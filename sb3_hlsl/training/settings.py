@@ -46,6 +46,11 @@ class TrainSettings:
         surplus of the resampled list instead of its trailing grid points.
     :param fix_random_bootstrap_split: bug e, randomise which skills use level-2 bootstrap states.
     :param skip_discarded_sampling: bug g, do not sample data that would be thrown away.
+    :param free_bits: per-dimension KL floor ("free bits", nats) of the ELBO at levels >= 2: each
+        latent dimension's KL counts as ``max(KL_d, free_bits)``, so the loss stops pushing a
+        dimension's posterior onto the prior below it, against the collapse of one dimension
+        (docs/deviations.md). The skill selection's KL is never clamped. 0: the reference (its KL
+        tolerance is 0).
     """
 
     grid_points_per_dim: int = 20
@@ -73,6 +78,7 @@ class TrainSettings:
     fix_full_grid_draws: bool = True
     fix_random_bootstrap_split: bool = True
     skip_discarded_sampling: bool = True
+    free_bits: float = 0.0
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -92,6 +98,8 @@ class TrainSettings:
         for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if not self.free_bits >= 0.0:
+            raise ValueError(f"free_bits must be >= 0 (nats per latent dimension), got {self.free_bits!r}")
         for name in ("argmax_percentile", "warm_percentile"):
             if not 0.0 <= getattr(self, name) <= 100.0:
                 raise ValueError(f"{name} must be in [0, 100], got {getattr(self, name)!r}")

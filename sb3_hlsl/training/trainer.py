@@ -458,7 +458,7 @@ class HLSLTrainer:
         return train_vae(
             self.hierarchy, level, data, epochs, beta_mode, self._phase.optimizer, self.generator,
             batch_size=s.batch_size, clip_value=s.grad_clip_value, clip_norm=s.grad_clip_norm,
-            mask_padding=s.fix_mask_padding, on_step=on_step,
+            mask_padding=s.fix_mask_padding, free_bits=s.free_bits, on_step=on_step,
         )
 
     def _grid_diagnostics(

@@ -13,7 +13,7 @@ from torch import Tensor
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.training.beta import BetaMode, BetaSchedule, n_batches
-from sb3_hlsl.training.loss import default_tail_length, elbo_loss, kl_standard_normal, loss_position_weights
+from sb3_hlsl.training.loss import default_tail_length, elbo_loss, kl_free_bits, loss_position_weights
 
 StepHook = Callable[[dict[str, float]], None]
 
@@ -85,12 +85,14 @@ def elbo_terms(
     beta: float = 1.0,
     lower_features: Tensor | None = None,
     position_weights: tuple[Tensor, Tensor] | None = None,
+    free_bits: float = 0.0,
 ):
     """Encode, reparameterise with ``eps`` (B, latent), decode teacher-forced: the ELBO terms of ``batch``.
 
     ``lower_features``: the batch's frozen lower-level encoder summaries, if computed already
     (:meth:`SkillHierarchy.lower_encoder_features`). ``position_weights``: its rows of
     :func:`loss_position_weights`, if computed already (they depend on the lengths only).
+    ``free_bits``: the per-dimension KL floor at levels >= 2 (:func:`kl_free_bits`; 0: none).
     """
     if level == 1:
         mu, logvar = hierarchy.encode(1, batch.observations, actions=batch.actions)
@@ -105,7 +107,7 @@ def elbo_terms(
     if position_weights is None:
         position_weights = loss_position_weights(lengths, horizon, default_tail_length(level), mask_padding)
     normal_w, tail_w = position_weights
-    kl = kl_standard_normal(mu, logvar)
+    kl = kl_free_bits(mu, logvar, free_bits if level >= 2 else 0.0)
     return elbo_loss(log_prob, normal_w, tail_w, kl, beta)
 
 
@@ -122,6 +124,7 @@ def train_vae(
     clip_value: float,
     clip_norm: float,
     mask_padding: bool,
+    free_bits: float,
     on_step: StepHook | None = None,
 ) -> TrainStats:
     """Train level ``level`` on ``data`` for ``epochs`` epochs (reshuffled each epoch).
@@ -159,7 +162,7 @@ def train_vae(
             eps = torch.randn(len(idx), hierarchy.latent_dim, generator=generator)
             lower = None if features is None else features[idx]
             weights = (normal_all, tail_all) if level == 1 else (normal_all[idx], tail_all[idx])
-            terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower, weights)
+            terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower, weights, free_bits)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()
             torch.nn.utils.clip_grad_value_(params, clip_value, foreach=True)
