@@ -31,6 +31,7 @@ from sb3_hlsl.training.beta import BetaSchedule, logistic_beta, n_batches
 from sb3_hlsl.training.loss import (
     default_tail_length,
     elbo_loss,
+    kl_free_bits,
     kl_standard_normal,
     loss_position_weights,
 )
@@ -592,3 +593,19 @@ def test_kl_standard_normal():
     kl = kl_standard_normal(mu, logvar)
     assert kl.shape == (3,)
     torch.testing.assert_close(kl, torch.tensor([0.0, 2.5, 0.5 * (1 - math.log(2.0))]))
+
+
+def test_free_bits_floor_each_dimension_and_zero_is_the_reference():
+    mu = torch.tensor([[0.0, 0.0], [1.0, 2.0], [0.0, 0.5]], requires_grad=True)
+    logvar = torch.zeros(3, 2)
+    # per-dimension KLs: [0, 0], [0.5, 2.0], [0, 0.125]
+    kl = kl_free_bits(mu, logvar, 1.0)
+    torch.testing.assert_close(kl, torch.tensor([2.0, 3.0, 2.0]))  # every dimension counts >= 1 nat
+    kl.sum().backward()
+    assert mu.grad is not None
+    torch.testing.assert_close(mu.grad, torch.tensor([[0.0, 0.0], [0.0, 2.0], [0.0, 0.0]]))  # no pull below the floor
+    same = kl_free_bits(mu.detach(), logvar, 0.0)
+    assert torch.equal(same, kl_standard_normal(mu.detach(), logvar))
+    assert PAPER.free_bits == 0.0  # the reference: KL tolerance 0
+    with pytest.raises(ValueError, match="free_bits must be >= 0"):
+        TrainSettings(free_bits=-0.5)

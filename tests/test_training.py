@@ -624,3 +624,18 @@ def test_train_vae_non_finite_loss_keeps_parameters(level):
         )
     assert all(torch.isfinite(p).all() for p in hierarchy.parameters())
     assert changed_levels(snapshot(clean), snapshot(hierarchy)) <= {level}
+
+
+def test_free_bits_reach_the_level2_loss_only():
+    from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
+
+    runs = {}
+    for free_bits in (0.0, 1.0):
+        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, free_bits=free_bits)
+        model.learn()
+        runs[free_bits] = policy_weights(model)
+    level1 = [k for k in runs[0.0] if ".levels.0." in k]
+    level2 = [k for k in runs[0.0] if ".levels.1." in k]
+    assert level1 and level2
+    assert all(torch.equal(runs[0.0][k], runs[1.0][k]) for k in level1)  # level 1 keeps the reference loss
+    assert any(not torch.equal(runs[0.0][k], runs[1.0][k]) for k in level2)
