@@ -38,9 +38,11 @@ class AfterPhase(BaseCallback):
         if not record.phase_done or record.phase_index != self.phase or flag.exists():
             return True
         flag.write_text(str(os.getpid()))
-        if self.action == "pause":
-            time.sleep(600)
-        elif self.action == "interrupt_driver":
+        if self.action == "interrupt_driver":
             os.kill(self.driver_pid or os.getppid(), signal.SIGINT)
-            time.sleep(120)  # until the driver stops this worker (however long a loaded machine takes)
+        # Wait to be killed or stopped (however long a loaded machine takes), in short sleeps: Ray
+        # delivers its cancel as an asynchronous exception, which is seen only between Python steps.
+        deadline = time.monotonic() + 600
+        while time.monotonic() < deadline:
+            time.sleep(0.05)
         return True

@@ -254,6 +254,10 @@ def run_ray(
                     task = running.pop(ref)
                     on_result(task.seed, {"seed": task.seed, "status": "interrupted",
                                           "error": "interrupted; resumable from checkpoints/interrupted.zip"})
+            for ref, task in running.items():  # did not stop in time: end it, its phase checkpoints remain
+                ray.cancel(ref, force=True)
+                on_result(task.seed, {"seed": task.seed, "status": "interrupted",
+                                      "error": "stopped by force after Ctrl-C; resumable from its latest checkpoint"})
             drain()
             raise
     finally:
