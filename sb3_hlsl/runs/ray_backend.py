@@ -20,10 +20,12 @@ Ctrl-C: the driver cancels the running tasks (Ray raises KeyboardInterrupt in th
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pathlib
 import re
 import shutil
+import signal
 import socket
 import tempfile
 import time
@@ -134,6 +136,11 @@ def _seed_task(task: SeedTask, store: Any) -> dict[str, Any]:
     """The Ray task: train one seed in a temporary folder on this node, sending its files to the store."""
     import ray  # noqa: F401  (imported in the worker)
 
+    # Ray's cancel (Ctrl-C on the driver) interrupts a running task through SIGINT. Workers of a Ray
+    # started from a background process (`cmd &`, nohup, CI) inherit SIGINT as ignored, so a task
+    # would never see it: take Python's own handler back (possible only on the main thread).
+    with contextlib.suppress(ValueError):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"sb3-hlsl-seed{task.seed}-"))
     try:
         folder = scratch / task.folder.name
