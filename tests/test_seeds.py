@@ -50,7 +50,8 @@ def _check_sweep(out: pathlib.Path, seeds: list[int], board: Any, best: HLSL | N
     assert [r.score for r in board] == pytest.approx([scores[s] for s in order])
     saved = json.loads((out / "leaderboard.json").read_text())
     assert [row["seed"] for row in saved["seeds"]] == order and saved["best_seed"] == order[0]
-    assert f"| 1    | {order[0]}" in (out / "leaderboard.md").read_text()
+    rows = [line for line in (out / "leaderboard.md").read_text().splitlines() if line.startswith("|")]
+    assert [cell.strip() for cell in rows[2].split("|")[1:3]] == ["1", str(order[0])]  # rank 1 is the best seed
     top = _weights(out / f"seed_{order[0]}" / "model.zip")
     copied = _weights(out / "best" / "model.zip")
     assert top.keys() == copied.keys() and all(torch.equal(top[k], copied[k]) for k in top)

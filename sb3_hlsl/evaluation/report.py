@@ -47,6 +47,7 @@ __all__ = [
     "LEVEL_KEYS",
     "REPERTOIRE_COLUMNS",
     "Report",
+    "aligned_table",
     "evaluate_level",
     "markdown_report",
     "metrics_table",
@@ -147,12 +148,8 @@ def _cell(value: Any, key: str = "") -> str:
     return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
 
 
-def metrics_table(metrics: dict[str, Any]) -> str:
-    """The per-level metrics as an aligned Markdown table (readable as is on a terminal, too)."""
-    n_levels = int(metrics["n_levels"])
-    header = ["level", *(_HEADERS[k] for k in LEVEL_KEYS)]
-    rows = [[str(level), *(_cell(metrics[f"level_{level}"].get(k), k) for k in LEVEL_KEYS)]
-            for level in range(1, n_levels + 1)]
+def aligned_table(header: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table with right-aligned, padded columns (readable as is on a terminal, too)."""
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
 
     def line(cells: list[str]) -> str:
@@ -160,6 +157,15 @@ def metrics_table(metrics: dict[str, Any]) -> str:
 
     rule = "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|"
     return "\n".join([line(header), rule, *(line(r) for r in rows)])
+
+
+def metrics_table(metrics: dict[str, Any]) -> str:
+    """The per-level metrics as an aligned Markdown table."""
+    n_levels = int(metrics["n_levels"])
+    header = ["level", *(_HEADERS[k] for k in LEVEL_KEYS)]
+    rows = [[str(level), *(_cell(metrics[f"level_{level}"].get(k), k) for k in LEVEL_KEYS)]
+            for level in range(1, n_levels + 1)]
+    return aligned_table(header, rows)
 
 
 def repertoire_table(metrics: dict[str, Any]) -> str:
@@ -177,13 +183,7 @@ def repertoire_table(metrics: dict[str, Any]) -> str:
             value = entry.get(key)
             cells.append("-" if value is None else fmt.format(float(value)))
         rows.append(cells)
-    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-
-    def line(cells: list[str]) -> str:
-        return "| " + " | ".join(c.rjust(w) for c, w in zip(cells, widths)) + " |"
-
-    rule = "|" + "|".join("-" * (w + 1) + ":" for w in widths) + "|"
-    return "\n".join([line(header), rule, *(line(r) for r in rows)])
+    return aligned_table(header, rows)
 
 
 def markdown_report(

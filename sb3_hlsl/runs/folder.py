@@ -20,6 +20,7 @@ import json
 import os
 import pathlib
 import shutil
+import tempfile
 import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -41,6 +42,7 @@ __all__ = [
     "RunFolderError",
     "RunOutcome",
     "RunSpec",
+    "atomic_write",
     "finish_run",
     "holds_run",
     "newest_checkpoint",
@@ -118,6 +120,21 @@ class RunOutcome:
     model_path: pathlib.Path
     metrics: dict[str, Any] | None
     report: Report | None
+
+
+def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename: a reader sees the old file or the new one."""
+    target = pathlib.Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}-", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data.encode() if isinstance(data, str) else data)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def read_run_file(folder: str | os.PathLike) -> dict[str, Any]:

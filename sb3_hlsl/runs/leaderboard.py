@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import pathlib
-import shutil
-import tempfile
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from sb3_hlsl.evaluation.report import aligned_table
 from sb3_hlsl.evaluation.score import DEFAULT_SELECT, SCORE_FORMULA, metric_value
+from sb3_hlsl.runs.folder import atomic_write
 
 __all__ = ["RESULT_FILE", "Leaderboard", "SeedRecord", "seed_folder_name"]
 
@@ -158,17 +157,11 @@ class Leaderboard(list[SeedRecord]):
             note = r.error or (f"resumed at phase {r.start_phase + 1}/{r.n_phases}" if r.start_phase else "")
             row += [f"{r.env_steps:,}", f"{r.wall_seconds / 60:.1f} min" if r.wall_seconds else "-", note]
             rows.append(row)
-        widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
-
-        def line(cells: list[str]) -> str:
-            return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths)) + " |"
-
-        rule = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
-        return "\n".join([line(header), rule, *(line(row) for row in rows)])
+        return aligned_table(header, rows)
 
     def write(self, out: pathlib.Path) -> None:
         """``leaderboard.json``, ``leaderboard.md`` and ``best/`` (a copy of the winner's model and metrics)."""
-        _atomic_write(out / "leaderboard.json", json.dumps(self.to_dict(), indent=2) + "\n")
+        atomic_write(out / "leaderboard.json", json.dumps(self.to_dict(), indent=2) + "\n")
         best = self.best
         lines = [
             "# HLSL seeds",
@@ -180,15 +173,15 @@ class Leaderboard(list[SeedRecord]):
             f"Best: seed {best.seed}, copied to `best/model.zip`." if best else "No seed finished: no best model.",
             "",
         ]
-        _atomic_write(out / "leaderboard.md", "\n".join(lines))
+        atomic_write(out / "leaderboard.md", "\n".join(lines))
         if best is not None:
             source = out / best.folder
             target = out / "best"
             target.mkdir(exist_ok=True)
             for name in ("model.zip", "metrics.json", "run.json"):
                 if (source / name).is_file():
-                    _atomic_copy(source / name, target / name)
-            _atomic_write(target / "SEED", f"{best.seed}\n")
+                    atomic_write(target / name, (source / name).read_bytes())
+            atomic_write(target / "SEED", f"{best.seed}\n")
 
 
 def _num(value: Any) -> str:
@@ -196,19 +189,3 @@ def _num(value: Any) -> str:
         return "-"
     value = float(value)
     return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
-
-
-def _atomic_write(path: pathlib.Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
-
-
-def _atomic_copy(source: pathlib.Path, target: pathlib.Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}-", dir=target.parent)
-    os.close(fd)
-    shutil.copyfile(source, tmp)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, target)

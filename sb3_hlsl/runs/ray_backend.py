@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from sb3_hlsl.runs.folder import CHECKPOINTS, RUN_FILE, TENSORBOARD, newest_checkpoint
+from sb3_hlsl.runs.folder import CHECKPOINTS, RUN_FILE, TENSORBOARD, atomic_write, newest_checkpoint
 from sb3_hlsl.runs.worker import SeedTask, run_seed
 
 __all__ = ["check_ray_address", "ray_available", "run_ray"]
@@ -177,11 +177,7 @@ def _write_chunks(folder: pathlib.Path, chunks: list[tuple[str, int, bytes]]) ->
         path = folder / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         if offset < 0:  # a whole file: atomically, as HLSL saves its own
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}-", dir=path.parent)
-            with os.fdopen(fd, "wb") as handle:
-                handle.write(data)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
+            atomic_write(path, data)
             continue
         mode = "r+b" if path.exists() and offset > 0 else "wb"
         with open(path, mode) as handle:

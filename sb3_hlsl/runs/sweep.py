@@ -30,7 +30,16 @@ from typing import TYPE_CHECKING, Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_hlsl.evaluation.score import DEFAULT_SELECT, check_select
-from sb3_hlsl.runs.folder import CHECKPOINTS, MODEL_FILE, RUN_FILE, TENSORBOARD, RunSpec, holds_run, train_env
+from sb3_hlsl.runs.folder import (
+    CHECKPOINTS,
+    MODEL_FILE,
+    RUN_FILE,
+    TENSORBOARD,
+    RunSpec,
+    atomic_write,
+    holds_run,
+    train_env,
+)
 from sb3_hlsl.runs.leaderboard import RESULT_FILE, Leaderboard, SeedRecord, seed_folder_name
 from sb3_hlsl.runs.progress import PROGRESS_MODES, SweepProgress
 from sb3_hlsl.runs.worker import SeedTask
@@ -157,8 +166,6 @@ def _copy_tensorboard(out: pathlib.Path, seed: int) -> None:
 
 def _write_result(folder: pathlib.Path, result: dict[str, Any]) -> None:
     """result.json of a seed: this attempt's result, with every earlier attempt kept in ``attempts``."""
-    from sb3_hlsl.runs.leaderboard import _atomic_write
-
     path = folder / RESULT_FILE
     previous: list[dict[str, Any]] = []
     if path.is_file():
@@ -169,7 +176,7 @@ def _write_result(folder: pathlib.Path, result: dict[str, Any]) -> None:
     attempt = {k: result.get(k) for k in ("status", "start_phase", "phases_run", "wall_seconds", "error")}
     data = {**result, "attempts": [*previous, attempt]}
     folder.mkdir(parents=True, exist_ok=True)
-    _atomic_write(path, json.dumps(data, indent=2) + "\n")
+    atomic_write(path, json.dumps(data, indent=2) + "\n")
 
 
 def _finished(folder: pathlib.Path) -> bool:
@@ -269,9 +276,7 @@ def train_seeds(
             shutil.rmtree(folder / name, ignore_errors=True)
     all_seeds = [*[s for s in known.get("seeds", []) if s not in seed_list and not force], *seed_list]
     folder.mkdir(parents=True, exist_ok=True)
-    from sb3_hlsl.runs.leaderboard import _atomic_write
-
-    _atomic_write(folder / SWEEP_FILE, json.dumps({
+    atomic_write(folder / SWEEP_FILE, json.dumps({
         "env": spec.env_id, "seeds": all_seeds, "select": select, "backend": backend,
         "spec": {"env_id": spec.env_id, "n_levels": spec.n_levels, "schedule": spec.schedule,
                  "grid_points": spec.grid_points, "hlsl_kwargs": spec.hlsl_kwargs},
