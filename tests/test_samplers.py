@@ -444,3 +444,26 @@ def test_sample_level_sets_layout_codes_and_starts(models, grid, monkeypatch, le
         np.testing.assert_array_equal(replaced[argmax_rows], decisions[argmax_rows])
     share = replaced[rep_rows].sum() / decisions[rep_rows].sum()
     assert 0.3 < share < 0.7  # repulsion_prob 0.5 per sub-skill choice
+
+
+def test_partial_share_warms_up_only_a_subset(models, grid, monkeypatch):
+    """``StartVariant(share=...)``: a random share of the rows starts warm, the rest from reset (warm_start_share)."""
+    new, old = models
+    skills = grid.repeat(4, 1)  # 64 rows
+    rec = LevelSetsRecorder(monkeypatch)
+    variant = StartVariant(2, 1, share=0.5)  # one 7-step period: a fresh model survives it
+    assert variant.name == "warm2x1@0.5" and StartVariant(2, 1).name == "warm2x1"
+    batch, steps = sample_level_sets(
+        new, 2, skills, [variant], 0, env_factory(), np.random.default_rng(3), torch.Generator().manual_seed(3),
+        old=old, grid=grid,
+    )
+    (_states, usable, warm_steps), = rec.warmups
+    n_warm = len(usable)
+    assert 16 < n_warm < 48  # about half of the 64 rows ran the (one, batched) warm-up
+    assert warm_steps == 7 * n_warm and steps == batch.n_steps + warm_steps
+    first = batch.observations[:, 0].double().numpy()
+    moved = np.abs(first[:, :2]).max(axis=1) > RESET_BOUND
+    assert moved.sum() <= n_warm and moved.sum() >= 0.9 * usable.sum()
+    assert np.abs(first[~moved]).max() <= RESET_BOUND  # every other row from reset
+    with pytest.raises(ValueError, match="warm_start_share must be in"):
+        TrainSettings(warm_start_share=1.5)

@@ -319,3 +319,27 @@ def test_selection_score_has_the_documented_terms():
     assert selection_score(rich) == pytest.approx(0.9 * math.log(10.0) * (8 / 16 + 4 / 16) / 2)  # levels >= 2
     no_position = {"n_levels": 1, "level_1": level(0.8, None, 16.0)}
     assert selection_score(no_position) == pytest.approx(0.8)
+
+
+def test_unguarded_script_fails_its_seeds_and_keeps_the_folder(tmp_path: pathlib.Path):
+    """A script that calls train_seeds without ``if __name__ == "__main__"``: spawned workers re-import it.
+
+    Their own train_seeds call must stop with the fix named, before it wipes OUT (force=True here), so
+    each seed still ends with a recorded failure.
+    """
+    import subprocess
+    import sys
+
+    out = tmp_path / "sweep"
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from sb3_hlsl import train_seeds\n"
+        f"board, _ = train_seeds('CartPole-mod', [0, 1], {str(out)!r}, workers=2, force=True, progress='none',\n"
+        "                       load_best=False, images=False, schedule='quick')\n"
+        "print('STATUSES', [r.status for r in board])\n"
+    )
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert 'put the call under `if __name__ == "__main__":`' in done.stderr
+    assert "STATUSES ['failed', 'failed']" in done.stdout
+    for seed in (0, 1):
+        assert json.loads((out / f"seed_{seed}" / "result.json").read_text())["status"] == "failed"

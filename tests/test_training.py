@@ -639,3 +639,28 @@ def test_free_bits_reach_the_level2_loss_only():
     assert level1 and level2
     assert all(torch.equal(runs[0.0][k], runs[1.0][k]) for k in level1)  # level 1 keeps the reference loss
     assert any(not torch.equal(runs[0.0][k], runs[1.0][k]) for k in level2)
+
+
+def test_warm_start_share_starts_the_unbootstrapped_level_phases_partly_warm(monkeypatch):
+    """``warm_start_share``: level-2 sets start partly where the current level-2 skills end; 0 is the reference."""
+    from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
+
+    runs, seen = {}, {}
+    real = trainer_mod.sample_level_sets
+    for share in (0.0, 0.5):
+        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, warm_start_share=share)
+        calls = seen[share] = []
+
+        def spy(hierarchy, level, skills, variants, *args, old=None, calls=calls, **kwargs):
+            calls.append((tuple(variants), old is hierarchy))
+            return real(hierarchy, level, skills, variants, *args, old=old, **kwargs)
+
+        monkeypatch.setattr(trainer_mod, "sample_level_sets", spy)
+        model.learn()
+        runs[share] = policy_weights(model)
+    assert seen[0.0] and all(v == (FROM_RESET,) for v, _ in seen[0.0])
+    # every level-2 sampling call of the phase: one variant, half warm, warmed up by the model in training
+    assert seen[0.5] == [((StartVariant(2, None, share=0.5),), True)] * len(seen[0.0])
+    level1 = [k for k in runs[0.0] if ".levels.0." in k]
+    assert all(torch.equal(runs[0.0][k], runs[0.5][k]) for k in level1)
+    assert any(not torch.equal(runs[0.0][k], runs[0.5][k]) for k in runs[0.0] if ".levels.1." in k)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import json
+import multiprocessing
 import os
 import pathlib
 import shutil
@@ -236,6 +237,11 @@ def train_seeds(
     :return: the leaderboard (a list of :class:`~sb3_hlsl.runs.leaderboard.SeedRecord`, best
         first) and the best model (None if no seed finished or ``load_best`` is False).
     """
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        # A spawned worker is importing the caller's script, which calls train_seeds again at import
+        # time: stop before the folder is touched (with force=True it would be wiped).
+        raise SweepError("train_seeds was called while a worker process imported your script: put the call "
+                         "under `if __name__ == \"__main__\":` (the process backend starts its workers with spawn)")
     seed_list = _check_seeds(seeds)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise SweepError(f"workers must be a positive integer, got {workers!r}")

@@ -26,18 +26,22 @@ class StartVariant:
 
     ``warm_level`` None: from reset. Otherwise the old model first runs a random grid skill of
     ``warm_level`` for ``warm_top_steps`` top-level periods (None = its full horizon) and the
-    rollout starts where it ended (reset if it fell).
+    rollout starts where it ended (reset if it fell). ``share`` < 1 warms up only that random share
+    of the rows and starts the rest from reset (``TrainSettings.warm_start_share``); the reference's
+    variants all have share 1.
     """
 
     warm_level: int | None = None
     warm_top_steps: int | None = None
+    share: float = 1.0
 
     @property
     def name(self) -> str:
         if self.warm_level is None:
             return "reset"
         steps = "" if self.warm_top_steps is None else f"x{self.warm_top_steps}"
-        return f"warm{self.warm_level}{steps}"
+        share = "" if self.share == 1.0 else f"@{self.share:g}"
+        return f"warm{self.warm_level}{steps}{share}"
 
 
 FROM_RESET = StartVariant()
@@ -86,14 +90,30 @@ def start_states(
     generator: torch.Generator,
     code_pool_size: int | None = None,
 ) -> tuple[np.ndarray | None, np.ndarray | None, int]:
-    """Start states for ``n`` copies: (states, usable mask, warm-up env steps); (None, None, 0) for reset."""
+    """Start states for ``n`` copies: (states, usable mask, warm-up env steps); (None, None, 0) for reset.
+
+    With ``variant.share`` < 1 only a random subset of the copies is warmed up (one old-model rollout
+    of that subset); the others are marked unusable, so they start from reset.
+    """
     if variant.warm_level is None:
         return None, None, 0
     if old is None:
         raise ValueError(f"start variant {variant.name} needs an old model")
     pool = grid.shape[0] if code_pool_size is None else min(code_pool_size, grid.shape[0])
     codes = grid[torch.from_numpy(rng.integers(0, pool, size=n))]
-    return warm_up_states(old, variant.warm_level, codes, env_factory(n), variant.warm_top_steps, generator)
+    if variant.share >= 1.0:
+        return warm_up_states(old, variant.warm_level, codes, env_factory(n), variant.warm_top_steps, generator)
+    warm = np.flatnonzero(rng.random(n) < variant.share)  # the rows that start warm
+    if len(warm) == 0:
+        return None, None, 0
+    states, ok, steps = warm_up_states(
+        old, variant.warm_level, codes[torch.from_numpy(warm)], env_factory(len(warm)), variant.warm_top_steps,
+        generator,
+    )
+    all_states = np.zeros((n, states.shape[1]), dtype=states.dtype)
+    usable = np.zeros(n, dtype=bool)
+    all_states[warm], usable[warm] = states, ok
+    return all_states, usable, steps
 
 
 def sample_level_sets(
@@ -146,8 +166,11 @@ def sample_level_sets(
             chunks.append(s)
             if ok is not None:
                 usable[rows] = ok
-        state_dim = next(c.shape[1] for c in chunks if c is not None)
-        states = np.concatenate([c if c is not None else np.zeros((per_variant * n, state_dim)) for c in chunks])
+        state_dim = next((c.shape[1] for c in chunks if c is not None), None)
+        if state_dim is not None:  # None: a partial-share variant drew no warm row
+            states = np.concatenate(
+                [c if c is not None else np.zeros((per_variant * n, state_dim)) for c in chunks]
+            )
     batch, _ = rollout(
         hierarchy,
         level,

@@ -51,6 +51,12 @@ class TrainSettings:
         dimension's posterior onto the prior below it, against the collapse of one dimension
         (docs/deviations.md). The skill selection's KL is never clamped. 0: the reference (its KL
         tolerance is 0).
+    :param warm_start_share: share of the rollouts of a level >= 2 phase that is not bootstrapped
+        (every phase of the top level, and level 2 before level 3 exists) that start where a random
+        grid skill of the same level (the phase-start model, its full horizon) left the cart,
+        instead of from reset. Those phases otherwise never see a state another skill handed
+        over, which is what chaining skills through ``SkillWrapper`` asks of them
+        (docs/deviations.md). The data size is unchanged. 0: the reference (from reset only).
     """
 
     grid_points_per_dim: int = 20
@@ -79,6 +85,7 @@ class TrainSettings:
     fix_random_bootstrap_split: bool = True
     skip_discarded_sampling: bool = True
     free_bits: float = 0.0
+    warm_start_share: float = 0.0
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -95,7 +102,7 @@ class TrainSettings:
         for name in ("learning_rate", "grad_clip_value", "grad_clip_norm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio"):
+        for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio", "warm_start_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.free_bits >= 0.0:

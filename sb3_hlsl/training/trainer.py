@@ -307,17 +307,17 @@ class HLSLTrainer:
         t0 = time.perf_counter()
         # 1. Skills: the whole grid with random sub-skills at first, else selected by KL and length.
         if c == 0 and boot is None:
-            skills, base_prob, variants = self.grid, 1.0, [FROM_RESET]
+            skills, base_prob, variants = self.grid, 1.0, [self._own_start(level)]
         else:
             skills, base_prob = self._select_level(phase, hooks), 0.0
-            variants = [FROM_RESET]
+            variants = [FROM_RESET if boot is not None else self._own_start(level)]
             if boot is not None:
                 variants += [StartVariant(level, None)] + [StartVariant(boot, n) for n in s.warmup_top_steps]
         # 2. Sample every set in one batched rollout; repulsion sets only where they are used.
         n_rep = 3 if c > 0 and (annealed or not s.skip_discarded_sampling) else 0
         batch, steps = sample_level_sets(
             self.hierarchy, level, skills, variants, n_rep, self._env, self.rng, self.generator,
-            old=self._phase.old_model if self._phase else None, grid=self.grid,
+            old=self._warm_up_model(boot), grid=self.grid,
             replace_prob=base_prob, repulsion_replace_prob=s.repulsion_prob,
             code_pool_size=self._code_pool(len(skills)),
         )
@@ -355,6 +355,22 @@ class HLSLTrainer:
     def _count_env_steps(self, steps: int, hooks: TrainerHooks) -> None:
         self.env_steps += int(steps)
         hooks.on_env_steps(self.env_steps)
+
+    def _own_start(self, level: int) -> StartVariant:
+        """Start variant of an unbootstrapped level phase: reset, or partly where the level's own skills end."""
+        share = self.settings.warm_start_share
+        return FROM_RESET if share == 0.0 else StartVariant(level, None, share=share)
+
+    def _warm_up_model(self, bootstrap: int | None) -> SkillHierarchy | None:
+        """Who runs the warm-ups: the frozen old model when bootstrapping; else the model being trained.
+
+        An unbootstrapped phase warms up only with its own level (``warm_start_share``): its skills as
+        they are now, so that the warm states are where today's skills hand over, even in the
+        level's first phase, whose phase-start copy is untrained.
+        """
+        if self._phase is None:
+            return None
+        return self._phase.old_model if bootstrap is not None else self.hierarchy
 
     def _code_pool(self, n_selected: int) -> int | None:
         """Grid codes for warm-ups: the full grid (fix d) or, as the reference, its first |S| points."""
