@@ -30,10 +30,11 @@ GOALS = (
     ("cruise_+1.0", ">=", 0.60, (3,)),
     ("survival_reset", ">=", 0.95, (3,)),
     ("survival_warm", ">=", 0.90, (3,)),
+    ("chain_length", ">=", 950.0, (2, 3)),
     ("consistency", "<=", 1 / 3, (3,)),
 )
 COLUMNS = ("n_eff", "n_eff_chance", "mu_var_0", "mu_var_1", "sigma_mean_0", "sigma_mean_1", "survival_reset",
-           "survival_warm", "consistency", "travel_within_sd", "travel_between_sd", "hold_still_best",
+           "survival_warm", "chain_length", "consistency", "travel_within_sd", "travel_between_sd", "hold_still_best",
            "cruise_-1.0", "cruise_+1.0")
 
 

@@ -12,6 +12,7 @@ from sb3_hlsl.evaluation.repertoire import (
     BEHAVIOUR_FEATURES,
     RepertoireMetrics,
     behaviour_features,
+    chained_episode_lengths,
     consistency,
     cruise_share,
     dimension_usage,
@@ -185,6 +186,18 @@ def test_dimension_usage_of_a_dead_dimension():
     assert usage["sigma_mean"][0] == pytest.approx(math.exp(-2.0))
 
 
+# ------------------------------------------------------------------ composability
+def test_chained_episode_lengths_stop_at_the_first_fall_and_the_limit():
+    lengths = np.array([[49, 49, 49], [49, 12, 49], [30, 49, 49], [49, 49, 49]])
+    fell = np.array([[False, False, False], [False, True, True], [True, False, True], [False, False, True]])
+    got = chained_episode_lengths(lengths, fell, limit=120)
+    # never fell: cut at the limit; fell in link 2 after 49 + 12; fell at once; fell in link 3, but past the limit
+    np.testing.assert_array_equal(got, [120, 61, 30, 120])
+    np.testing.assert_array_equal(chained_episode_lengths(lengths, fell, limit=1000), [147, 61, 30, 147])
+    with pytest.raises(ValueError, match="n_chains, n_segments"):
+        chained_episode_lengths(lengths[0], fell[0], 10)
+
+
 # ------------------------------------------------------------------ the probe on a trained model
 @pytest.mark.parametrize("level", [1, 2, 3])
 def test_repertoire_metrics_of_a_tiny_trained_model(trained_model, level):
@@ -197,6 +210,10 @@ def test_repertoire_metrics_of_a_tiny_trained_model(trained_model, level):
     assert 1.0 - 1e-9 <= m.n_eff_chance <= m.n_skills_probed + 1e-9
     assert 0.0 <= m.survival_reset <= 1.0
     assert m.survival_warm is None or 0.0 <= m.survival_warm <= 1.0
+    assert m.chain_steps == 1000 and m.chain_length is not None and 1.0 <= m.chain_length <= 1000.0
+    capped = repertoire_metrics(hierarchy, level, n_points=2, n_starts=2, still_points=1, chains=8, chain_steps=1)
+    assert capped.chain_length == 1.0  # the first step from reset never falls: every episode is cut at the limit
+    assert repertoire_metrics(hierarchy, level, n_points=2, n_starts=2, still_points=1, chains=0).chain_length is None
     assert len(m.mu_var) == len(m.sigma_mean) == len(m.decoder_sensitivity) == 2
     assert all(v >= 0.0 and math.isfinite(v) for v in m.mu_var + m.decoder_sensitivity)
     assert all(s > 0.0 and math.isfinite(s) for s in m.sigma_mean)
@@ -207,7 +224,8 @@ def test_repertoire_metrics_of_a_tiny_trained_model(trained_model, level):
     assert all(0.0 <= s <= 1.0 for s in m.cruise_best.values())
     flat = m.to_dict()
     assert {"n_eff", "n_eff_chance", "mu_var_0", "mu_var_1", "sigma_mean_1", "decoder_sensitivity_0",
-            "survival_reset", "hold_still_best", "cruise_+1.0", "cruise_-1.0", "travel_spread"} <= set(flat)
+            "survival_reset", "chain_length", "hold_still_best", "cruise_+1.0", "cruise_-1.0",
+            "travel_spread"} <= set(flat)
     assert all(isinstance(v, float) for v in flat.values())
 
 

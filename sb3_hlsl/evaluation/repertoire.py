@@ -13,6 +13,9 @@ measurements of the seed-0 model they reproduce) ask what a downstream agent nee
   (decoder sensitivity)?
 * **survival** from random reset states and from *warm* states, where another skill of the same level
   left the cart (what chaining skills through ``SkillWrapper`` asks of them);
+* **composability**: how long an episode lasts when uniformly random skills of the level are chained,
+  each from where the last one left the cart, as ``SkillWrapper``'s random policy does
+  (:func:`chained_episode_lengths`);
 * **consistency**: does a skill's outcome depend more on z than on where it started
   (:func:`consistency`)?
 * **steadiness**: is there a skill that holds still (:func:`hold_still_share`) or cruises at a set
@@ -51,6 +54,7 @@ __all__ = [
     "MI_BIAS_CORRECTION",
     "RepertoireMetrics",
     "behaviour_features",
+    "chained_episode_lengths",
     "consistency",
     "cruise_share",
     "dimension_usage",
@@ -72,6 +76,9 @@ BEHAVIOUR_FEATURES: tuple[str, ...] = (
     "max_abs_angle",
     "survived_fraction",
 )
+
+#: CartPole-mod's episode: the primitive steps a chain of skills is measured over (composability)
+CHAIN_STEPS = 1000
 
 #: steps skipped before the cruise share counts (the level-3 sub-skill period, 7 * 7: time to get up to speed)
 CRUISE_SKIP = 49
@@ -207,6 +214,29 @@ def consistency(travel: np.ndarray, labels: np.ndarray) -> tuple[float, float, f
 
 
 # ---------------------------------------------------------------------------------------------- features
+def chained_episode_lengths(segment_lengths: np.ndarray, segment_fell: np.ndarray, limit: int) -> np.ndarray:
+    """Episode lengths (primitive steps, at most ``limit``) of chains of skills: (n_chains,).
+
+    Row ``i`` of the inputs is one episode: skill ``k`` ran ``segment_lengths[i, k]`` steps and fell
+    if ``segment_fell[i, k]``. The episode is the segments up to the first fall, cut at ``limit`` (the
+    env's time limit): a fall after the limit does not count. Segments after a fall are ignored.
+
+    :param segment_lengths: (n_chains, n_segments) int steps of each chained skill.
+    :param segment_fell: (n_chains, n_segments) bool, the skill ended by falling.
+    :param limit: the episode's step limit (1000 for CartPole-mod).
+    """
+    lengths = np.asarray(segment_lengths, dtype=np.int64)
+    fell = np.asarray(segment_fell, dtype=bool)
+    if lengths.ndim != 2 or lengths.shape != fell.shape:
+        raise ValueError(f"segment_lengths and segment_fell must be (n_chains, n_segments), got "
+                         f"{lengths.shape} and {fell.shape}")
+    if limit < 1:
+        raise ValueError(f"limit must be >= 1, got {limit}")
+    # a segment counts while no EARLIER segment fell (the falling segment itself counts)
+    fell_before = np.cumsum(fell, axis=1) - fell > 0
+    return np.minimum(np.where(fell_before, 0, lengths).sum(axis=1), limit)
+
+
 def behaviour_features(
     x: np.ndarray,
     x_dot: np.ndarray,
@@ -502,6 +532,10 @@ class RepertoireMetrics:
     :param survival_reset: share of probe rollouts from reset that did not fall within the horizon.
     :param survival_warm: the same from warm states (where a random skill of the level left the cart);
         None when the env cannot set its state or no warm-up survived.
+    :param chain_length: mean episode length (primitive steps, at most ``chain_steps``) when uniformly
+        random skills of the level are chained from reset, each from where the last left the cart
+        (:func:`chained_episode_lengths`); None when the env cannot set its state.
+    :param chain_steps: the episode limit of ``chain_length`` (CartPole-mod's 1000 steps).
     :param consistency: within-skill SD of the travel / SD of the skills' mean travel (:func:`consistency`).
     :param travel_within_sd: mean over probe skills of the travel's SD across start states (m).
     :param travel_between_sd: SD of the probe skills' mean travel (m).
@@ -523,6 +557,8 @@ class RepertoireMetrics:
     decoder_sensitivity: tuple[float, ...]
     survival_reset: float
     survival_warm: float | None = None
+    chain_length: float | None = None
+    chain_steps: int | None = None
     consistency: float | None = None
     travel_within_sd: float | None = None
     travel_between_sd: float | None = None
@@ -541,8 +577,8 @@ class RepertoireMetrics:
         for name in ("mu_var", "sigma_mean", "decoder_sensitivity"):
             for d, value in enumerate(getattr(self, name)):
                 out[f"{name}_{d}"] = float(value)
-        for name in ("survival_reset", "survival_warm", "consistency", "travel_within_sd", "travel_between_sd",
-                     "travel_spread", "hold_still_best"):
+        for name in ("survival_reset", "survival_warm", "chain_length", "chain_steps", "consistency",
+                     "travel_within_sd", "travel_between_sd", "travel_spread", "hold_still_best"):
             value = getattr(self, name)
             if value is not None:
                 out[name] = float(value)
@@ -605,6 +641,8 @@ def repertoire_metrics(
     descriptor: EnvDescriptor | None = None,
     sensitivity_states: int = 2048,
     sensitivity_step: float = 0.1,
+    chains: int = 64,
+    chain_steps: int = CHAIN_STEPS,
 ) -> RepertoireMetrics:
     """Measure the repertoire of ``level``'s skills (:class:`RepertoireMetrics`), all rollouts in one batch env.
 
@@ -626,6 +664,10 @@ def repertoire_metrics(
       :func:`hold_still_share` and, per target speed, its mean :func:`cruise_share`, both over the
       full horizon so that a fall counts against a skill.
 
+    Then ``chains`` episodes of chained skills run on a second batch env of that size: a new uniformly
+    random skill every full horizon, each from where the last one ended, until the pole falls or
+    ``chain_steps`` steps passed (``chain_length``).
+
     The env is built with ``make_batch_env(env_id, n, seed, time_limit=False)``: a skill's survival is
     about falling, and a 4-level horizon exceeds CartPole-mod's 1000-step limit.
 
@@ -644,6 +686,8 @@ def repertoire_metrics(
     :param descriptor: where position, velocity and angle live; None: the env's own.
     :param sensitivity_states: at most this many visited states for the decoder sensitivity.
     :param sensitivity_step: the finite difference's half step in z.
+    :param chains: episodes of chained random skills for ``chain_length`` (0: not measured).
+    :param chain_steps: their step limit (CartPole-mod's episode, 1000).
     """
     hierarchy.config.check_level(level)
     if n_starts < 2:
@@ -674,6 +718,7 @@ def repertoire_metrics(
         survival_warm = _warm_survival(hierarchy, level, skills, env, batch, probe_rows, warm_rows, rng)
     finally:
         env.close()
+    chain_length = _chain_length(hierarchy, level, env_id, chains, chain_steps, latent_scale, seed + 1, rng)
 
     assert batch.terminated is not None
     fell = batch.terminated.numpy()
@@ -734,6 +779,8 @@ def repertoire_metrics(
         decoder_sensitivity=sensitivity,
         survival_reset=float(np.mean(~fell[probe_rows])),
         survival_warm=survival_warm,
+        chain_length=chain_length,
+        chain_steps=int(chain_steps) if chain_length is not None else None,
         hold_still_best=hold_best,
         cruise_best=cruise_best,
         **travel_fields,  # type: ignore[arg-type]
@@ -767,3 +814,47 @@ def _warm_survival(
     warm, _ = rollout(hierarchy, level, skills, env, start_states=starts, start_mask=probe_mask, active=probe_mask)
     assert warm.terminated is not None
     return float(np.mean(~warm.terminated.numpy()[probe_rows]))
+
+
+def _chain_length(
+    hierarchy: SkillHierarchy,
+    level: int,
+    env_id: str | gym.Env | EnvFactory,
+    chains: int,
+    chain_steps: int,
+    latent_scale: float,
+    env_seed: int,
+    rng: np.random.Generator,
+) -> float | None:
+    """Mean episode length of ``chains`` chains of uniformly random level skills (None if unmeasurable).
+
+    One rollout per link, only the chains still standing active; each link starts where the chain's
+    last link ended (``final_states``), as ``SkillWrapper`` hands a new skill the current state.
+    """
+    if chains < 1:
+        return None
+    horizon = hierarchy.horizon(level)
+    n_links = -(-chain_steps // horizon)  # ceil
+    env = make_batch_env(env_id, chains, env_seed, time_limit=False)
+    lengths = np.zeros((chains, n_links), dtype=np.int64)
+    fell = np.zeros((chains, n_links), dtype=bool)
+    try:
+        starts: np.ndarray | None = None
+        standing = np.ones(chains, dtype=bool)
+        for link in range(n_links):
+            codes = torch.from_numpy((latent_scale * rng.uniform(-1.0, 1.0, (chains, hierarchy.latent_dim)))
+                                     .astype(np.float32))
+            batch, _ = rollout(hierarchy, level, codes, env, start_states=starts,
+                               start_mask=None if starts is None else standing, active=standing)
+            if link == 0 and batch.final_states is None:
+                return None  # the env cannot report (so not set) its state
+            assert batch.terminated is not None
+            lengths[:, link] = np.where(standing, batch.lengths.numpy(), 0)
+            fell[:, link] = standing & batch.terminated.numpy()
+            standing &= ~fell[:, link]
+            if not standing.any():
+                break
+            starts = batch.final_states
+    finally:
+        env.close()
+    return float(chained_episode_lengths(lengths, fell, chain_steps).mean())

@@ -89,6 +89,7 @@ REPERTOIRE_COLUMNS = (
     ("sigma 1", "sigma_mean_1", "{:.2f}"),
     ("survive reset", "survival_reset", "{:.0%}"),
     ("survive warm", "survival_warm", "{:.0%}"),
+    ("chained", "chain_length", "{:.0f}"),
     ("consistency", "consistency", "{:.2f}"),
     ("hold still", "hold_still_best", "{:.0%}"),
     ("cruise -1", "cruise_-1.0", "{:.0%}"),
@@ -222,8 +223,10 @@ def markdown_report(
             "16 (held-out classifier on behaviour features; chance: the same with labels permuted). Var(mu), "
             "sigma: the encoder's posterior-mean variance and mean sigma per latent dimension (sigma 1 = the "
             "dimension carries nothing). consistency: a skill's travel spread across start states over the "
-            "spread between skills (lower is better). hold still / cruise: the best skill's share of steps "
-            "with |x_dot| < 0.3 and |theta| < 0.2, or within 0.25 m/s of -1 / +1 m/s.",
+            "spread between skills (lower is better). chained: the mean episode length (of 1000 steps) when "
+            "uniformly random skills of the level are chained, as SkillWrapper's random policy does. "
+            "hold still / cruise: the best skill's share of steps with |x_dot| < 0.3 and |theta| < 0.2, or "
+            "within 0.25 m/s of -1 / +1 m/s.",
             "",
             repertoire,
             "",
