@@ -1,6 +1,7 @@
 """Downstream RL on learned skills vs flat RL, at equal PRIMITIVE env-step budgets.
 
-For each task (``CartPole-mod-travel``, ``CartPole-mod-speed``) and seed, trains PPO agents that act
+For each task (``CartPole-mod-travel``, ``CartPole-mod-speed``, ``CartPole-mod-hold``) and seed, trains PPO
+agents that act
 
 - ``flat``: on the primitive actions (Discrete(2));
 - ``repeat4``: on primitive actions held for 4 steps (a no-learning temporal abstraction);
@@ -8,6 +9,8 @@ For each task (``CartPole-mod-travel``, ``CartPole-mod-speed``) and seed, trains
   :class:`~sb3_hlsl.SkillWrapper` (7, 49, 490 primitive steps per choice);
 - ``untrained-L2``/``-L3``: the same wrapper over an UNTRAINED HLSL model (constructed, never
   learned, one per seed): separates "skills help" from "any commitment over 49/490 steps helps";
+- ``controller``: no learning: the hand-written LQR controller (:mod:`sb3_hlsl.envs.controllers`), the
+  ceiling, on the tasks it is defined for (hold: go to 3 m; travel: go to 10 m; none for speed);
 
 then evaluates each final agent greedily on ``--eval-episodes`` fresh episodes. Every env is
 ``<agent wrapper>(Monitor(gym.make(task)))``: Monitor is inside, so returns and lengths are the
@@ -54,8 +57,10 @@ import gymnasium as gym
 import numpy as np
 
 #: every agent the benchmark knows; ``--agents`` picks a subset
-AGENTS = ("flat", "repeat4", "skills-L1", "skills-L2", "skills-L3", "untrained-L2", "untrained-L3")
-TASKS = ("CartPole-mod-travel", "CartPole-mod-speed")
+AGENTS = ("flat", "repeat4", "skills-L1", "skills-L2", "skills-L3", "untrained-L2", "untrained-L3", "controller")
+TASKS = ("CartPole-mod-travel", "CartPole-mod-speed", "CartPole-mod-hold")
+#: the hand-written controller's goal position per task (tasks without one get no controller run)
+CONTROLLER_TARGETS = {"CartPole-mod-travel": 10.0, "CartPole-mod-hold": 3.0}
 N_ENVS = 4
 
 
@@ -87,6 +92,8 @@ def agent_steps(agent: str) -> tuple[str, int | None]:
         return "flat", None
     if agent == "repeat4":
         return "repeat", None
+    if agent == "controller":
+        return "controller", None
     kind, level = agent.split("-L")
     return kind, int(level)
 
@@ -133,6 +140,17 @@ def run_one(task: str, agent: str, seed: int, budget: int, model_path: str, eval
     from sb3_hlsl.wrappers import PrimitiveStepBudget
 
     kind, _ = agent_steps(agent)
+    if kind == "controller":
+        from sb3_hlsl.envs.controllers import LQRController
+
+        returns, successes = evaluate_task(LQRController(CONTROLLER_TARGETS[task]), make_env(task, agent, None),
+                                           eval_episodes, seed=1_000_000 + 1000 * seed)
+        return {
+            "task": task, "agent": agent, "seed": seed, "budget": 0, "primitive_steps_per_action": 1,
+            "hyperparameters": {}, "primitive_steps": 0, "agent_steps": 0, "train_seconds": 0.0,
+            "eval_returns": returns, "eval_successes": successes, "eval_return": float(np.mean(returns)),
+            "eval_success": float(np.mean(successes)), "n_episodes": 0, "curve": None,
+        }
     model: Any = None
     if kind == "skills":
         model = HLSL.load(model_path, device="cpu")
@@ -237,6 +255,10 @@ def plot_curves(runs: list[dict[str, Any]], tasks: list[str], agents: list[str],
             mine = [r for r in runs if r["task"] == task and r["agent"] == agent]
             if not mine:
                 continue
+            if mine[0]["curve"] is None:  # the controller learns nothing: its evaluation as a line
+                ax.axhline(float(np.mean([r["eval_return"] for r in mine])), color="k", ls="--", lw=1,
+                           label=f"{agent} (evaluation)")
+                continue
             x = np.asarray(mine[0]["curve"]["steps"], dtype=np.float64)
             curves = np.array([[np.nan if v is None else v for v in r["curve"]["return"]] for r in mine])
             with warnings.catch_warnings():
@@ -295,7 +317,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         model_path = str(out / "quick_hlsl.zip")
         HLSL("CartPole-mod", schedule="quick", seed=0).learn().save(model_path)
 
-    jobs = [(t, a, s) for t in args.tasks for s in range(args.seeds) for a in args.agents]
+    jobs = [(t, a, s) for t in args.tasks for s in range(args.seeds) for a in args.agents
+            if a != "controller" or t in CONTROLLER_TARGETS]
     config = {
         "budget": args.budget, "seeds": args.seeds, "tasks": args.tasks, "agents": args.agents,
         "model": model_path, "eval_episodes": args.eval_episodes, "jobs": args.jobs, "n_envs": N_ENVS,

@@ -15,10 +15,18 @@ from stable_baselines3.common.monitor import Monitor
 
 import sb3_hlsl  # noqa: F401  (registers the envs)
 from sb3_hlsl.envs import CartPoleModEnv
-from sb3_hlsl.envs.tasks import SPEED_TASK_ID, TRAVEL_TASK_ID, TargetSpeedTask, TravelTask
+from sb3_hlsl.envs.controllers import LQRController, cartpole_lqr_gain
+from sb3_hlsl.envs.tasks import (
+    HOLD_TASK_ID,
+    SPEED_TASK_ID,
+    TRAVEL_TASK_ID,
+    PositionHoldTask,
+    TargetSpeedTask,
+    TravelTask,
+)
 from sb3_hlsl.envs.testing import ToyEnv6x3
 
-TASK_IDS = [TRAVEL_TASK_ID, SPEED_TASK_ID]
+TASK_IDS = [TRAVEL_TASK_ID, SPEED_TASK_ID, HOLD_TASK_ID]
 #: pushing right (+10 N) changes x_dot by about +0.195 m/s in one 0.02 s step from rest, upright
 RIGHT, LEFT = 1, 0
 
@@ -148,6 +156,50 @@ def test_success_rate_through_monitor_and_evaluate_policy() -> None:
     assert successes == [False, False]
 
 
+# ---------------------------------------------------------------------------------------------- position hold
+def test_hold_reward_is_a_gaussian_of_the_distance_with_the_pole_upright() -> None:
+    for x, expected in ((3.0, 1.0), (2.0, math.exp(-0.5)), (0.0, math.exp(-4.5))):
+        env = placed(HOLD_TASK_ID, [x, 0.0, 0.0, 0.0])
+        obs, reward, terminated, _, _ = env.step(RIGHT)
+        assert not terminated
+        assert reward == pytest.approx(math.exp(-0.5 * (obs[0] - 3.0) ** 2))
+        assert reward == pytest.approx(expected, rel=1e-2)
+    leaning = placed(HOLD_TASK_ID, [3.0, 0.0, 0.3, 0.0])  # at the goal, but past the 0.2 rad gate
+    assert leaning.step(RIGHT)[1] == 0.0
+    falling = placed(HOLD_TASK_ID, [3.0, 0.0, 0.785, 1.0])
+    _, reward, terminated, _, _ = falling.step(LEFT)
+    assert terminated and reward == 0.0
+
+
+def test_hold_success_after_enough_upright_steps_in_the_band() -> None:
+    env = PositionHoldTask(CartPoleModEnv(), success_steps=3)
+    env.reset(seed=0)
+    flags = []
+    for x in (3.4, 2.6, 4.0, 3.0, 3.0):  # 4.0 is outside the 0.5 m band: it does not count
+        env.unwrapped.set_state(np.array([x, 0.0, 0.0, 0.0]))
+        flags.append(env.step(RIGHT)[4]["is_success"])
+    assert flags == [False, False, False, True, True]
+    env.reset(seed=1)
+    assert env.step(RIGHT)[4]["steps_in_band"] == 0  # reset clears the count
+
+
+def test_lqr_controller_holds_the_goal_and_balancing_alone_scores_little() -> None:
+    """The hand-written ceiling: it reaches x* = 3 and stays; balancing at 0 earns ~0.011 per step."""
+    gain = cartpole_lqr_gain()
+    assert gain.shape == (4,) and gain[2] < 0 and gain[3] < 0  # u = -K s pushes towards the pole's lean
+    returns = {}
+    for target in (3.0, 0.0):
+        env = Monitor(gym.make(HOLD_TASK_ID))
+        mean, _ = evaluate_policy(LQRController(target), env, n_eval_episodes=2)  # type: ignore[arg-type]
+        returns[target] = mean
+    assert returns[3.0] > 850.0
+    assert 5.0 < returns[0.0] < 20.0
+    actions, state = LQRController(3.0).predict(np.zeros((5, 4)))
+    assert actions.shape == (5,) and state is None
+    with pytest.raises(ValueError, match="max_position_error"):
+        LQRController(1.0, max_position_error=0.0)
+
+
 # ---------------------------------------------------------------------------------------------- errors
 def test_bad_parameters() -> None:
     with pytest.raises(ValueError, match="target_x must be a finite positive number"):
@@ -160,3 +212,7 @@ def test_bad_parameters() -> None:
         TargetSpeedTask(CartPoleModEnv(), success_steps=0)
     with pytest.raises(ValueError, match="needs a CartPole-mod observation"):
         TravelTask(ToyEnv6x3())
+    with pytest.raises(ValueError, match="width must be a finite positive number"):
+        PositionHoldTask(CartPoleModEnv(), width=0.0)
+    with pytest.raises(ValueError, match="target_x must be a finite number"):
+        PositionHoldTask(CartPoleModEnv(), target_x=float("inf"))

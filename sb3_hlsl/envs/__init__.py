@@ -74,6 +74,7 @@ if CARTPOLE_MOD_EVAL_ID not in gym.registry:
 _TASK_ENTRY_POINTS = {
     "CartPole-mod-travel": "sb3_hlsl.envs.tasks:make_travel_env",
     "CartPole-mod-speed": "sb3_hlsl.envs.tasks:make_speed_env",
+    "CartPole-mod-hold": "sb3_hlsl.envs.tasks:make_hold_env",
 }
 for _task_id, _task_entry_point in _TASK_ENTRY_POINTS.items():
     if _task_id not in gym.registry:

@@ -1,4 +1,4 @@
-"""Downstream tasks on CartPole-mod: rewards that need the cart to travel while the pole stays up.
+"""Downstream tasks on CartPole-mod: rewards that need the cart to travel (or go and stay) with the pole up.
 
 HLSL learns its skills with no reward; these tasks measure whether those skills help a downstream
 agent (:class:`~sb3_hlsl.wrappers.SkillWrapper` + PPO/SAC) compared with flat RL on the primitive
@@ -21,6 +21,14 @@ the pole still falls (``terminated``) past 45 degrees. Definitions (fixed; see d
     episode had ``|x_dot - 1.0| <= 0.25`` and stays True. Standing still earns almost nothing, so
     balancing alone is not a local optimum; the agent must speed up to 1 m/s and hold it.
 
+``CartPole-mod-hold`` (:class:`PositionHoldTask`, shaped)
+    Go to ``x* = 3`` m and stay there with the pole up. Reward per step
+    ``exp(-0.5 * ((x - 3) / 1.0) ** 2)`` while ``|theta| <= 0.2`` rad, else 0; 0 on the step the pole
+    falls. Episode: 1000 steps or until the pole falls. ``info["is_success"]`` becomes True once 500
+    steps (10 s) had ``|x - 3| <= 0.5`` with the pole up, and stays True. Balancing in place earns
+    0.011 per step (11 per episode); the hand-written controller of
+    :mod:`sb3_hlsl.envs.controllers` scores about 905, the ceiling.
+
 ``info["is_success"]`` is in every step's info (False until success), so SB3's ``Monitor`` /
 ``evaluate_policy`` and the success-rate logger read it at the episode's last step whichever wrapper
 ended the episode. Both tasks read ``x`` and ``x_dot`` from the observation, so they also work on
@@ -39,16 +47,20 @@ import numpy as np
 from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
 
 __all__ = [
+    "HOLD_TASK_ID",
     "SPEED_TASK_ID",
     "TRAVEL_TASK_ID",
+    "PositionHoldTask",
     "TargetSpeedTask",
     "TravelTask",
+    "make_hold_env",
     "make_speed_env",
     "make_travel_env",
 ]
 
 TRAVEL_TASK_ID = "CartPole-mod-travel"
 SPEED_TASK_ID = "CartPole-mod-speed"
+HOLD_TASK_ID = "CartPole-mod-hold"
 #: both tasks keep CartPole-mod's 1000-step episode
 TASK_EPISODE_STEPS = 1000
 
@@ -142,6 +154,66 @@ class TargetSpeedTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, bool(terminated), bool(truncated), info
 
 
+class PositionHoldTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Shaped position hold: reward ``exp(-0.5 ((x - x*) / width)^2)`` per step with the pole upright.
+
+    Why this task: it asks for the two things a downstream agent most needs from a skill vocabulary
+    and that no level of HLSL offered at first (issue 12): move a set distance, then hold still.
+    The Gaussian is wide enough (1 m) that the first metre towards the goal already pays, and an
+    agent that only balances in place earns almost nothing; the upright gate (``|theta| <= 0.2``)
+    means a wobbling drift across the goal scores less than holding there.
+
+    :param env: a CartPole-mod env (possibly wrapped).
+    :param target_x: x*, metres (3.0).
+    :param width: the Gaussian's width, metres (1.0).
+    :param band: success band around x*, metres (0.5).
+    :param upright: the angle gate, radians (0.2).
+    :param success_steps: in-band upright steps that make the episode a success (500 = 10 s).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        target_x: float = 3.0,
+        width: float = 1.0,
+        band: float = 0.5,
+        upright: float = 0.2,
+        success_steps: int = 500,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, target_x=target_x, width=width, band=band, upright=upright, success_steps=success_steps
+        )
+        gym.Wrapper.__init__(self, env)
+        _check_cartpole_obs(env, "PositionHoldTask")
+        if not (isinstance(target_x, int | float | np.integer | np.floating) and math.isfinite(target_x)):
+            raise ValueError(f"target_x must be a finite number, got {target_x!r}")
+        self.target_x = float(target_x)
+        self.width = _check_positive("width", width)
+        self.band = _check_positive("band", band)
+        self.upright = _check_positive("upright", upright)
+        if not isinstance(success_steps, int | np.integer) or success_steps < 1:
+            raise ValueError(f"success_steps must be a positive integer, got {success_steps!r}")
+        self.success_steps = int(success_steps)
+        self.steps_in_band = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.steps_in_band = 0
+        return obs, {**info, "is_success": False, "steps_in_band": 0}
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        error = (float(obs[0]) - self.target_x) / self.width
+        upright = abs(float(obs[2])) <= self.upright
+        if terminated or not upright:  # fallen, or leaning past the gate: no reward, no in-band step
+            reward = 0.0
+        else:
+            reward = math.exp(-0.5 * error * error)
+            self.steps_in_band += int(abs(float(obs[0]) - self.target_x) <= self.band)
+        info = {**info, "is_success": self.steps_in_band >= self.success_steps, "steps_in_band": self.steps_in_band}
+        return obs, reward, bool(terminated), bool(truncated), info
+
+
 def make_travel_env(target_x: float = 10.0, **cartpole_kwargs: Any) -> TravelTask:
     """Entry point of ``CartPole-mod-travel``: :class:`TravelTask` over a fresh :class:`CartPoleModEnv`.
 
@@ -160,6 +232,22 @@ def make_speed_env(
     )
 
 
+def make_hold_env(
+    target_x: float = 3.0,
+    width: float = 1.0,
+    band: float = 0.5,
+    upright: float = 0.2,
+    success_steps: int = 500,
+    **cartpole_kwargs: Any,
+) -> PositionHoldTask:
+    """Entry point of ``CartPole-mod-hold``: :class:`PositionHoldTask` over a fresh :class:`CartPoleModEnv`."""
+    return PositionHoldTask(
+        CartPoleModEnv(**cartpole_kwargs), target_x=target_x, width=width, band=band, upright=upright,
+        success_steps=success_steps,
+    )
+
+
 # gym.make checks a creator's render modes through its ``metadata``
 make_travel_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]
 make_speed_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]
+make_hold_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]
