@@ -16,11 +16,13 @@ from sb3_hlsl.evaluation.atlas import (
     atlas_grid,
     atlas_rollouts,
     level_latent_map,
+    level_skill_map,
     save_png,
     skill_atlas_figure,
     skill_atlas_image,
     survival_colour,
 )
+from sb3_hlsl.evaluation.skill_map import grid_cells, skill_map_image
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
 
@@ -130,6 +132,40 @@ def test_level_latent_map_draws_the_grid_posteriors():
     batch, _ = rollout(model, 2, torch.from_numpy(latent_grid(4, 2)), BatchCartPoleMod(16, seed=0))
     image = level_latent_map(model, 2, batch, size=200)
     assert image.shape == (200, 200, 3) and image.std() > 10
+
+
+def test_skill_map_puts_each_skill_in_its_grid_cell():
+    codes = latent_grid(4, 2)[::-1].copy()  # any order
+    z0, z1, cells = grid_cells(codes)
+    assert len(z0) == len(z1) == 4
+    np.testing.assert_array_equal(z0[cells[:, 0]], codes[:, 0])
+    np.testing.assert_array_equal(z1[cells[:, 1]], codes[:, 1])
+    with pytest.raises(ValueError, match="not a full 4 x 4 grid"):
+        grid_cells(codes[:-1])
+    with pytest.raises(ValueError, match="2-d latent"):
+        grid_cells(codes[:, :1])
+
+
+def test_skill_map_shows_a_dimension_the_skills_ignore_as_stripes():
+    """Travel set by z[0] alone: the travel panel's colours change along x and not along y."""
+    codes = latent_grid(10, 2)
+    image = skill_map_image(codes, travel=10.0 * codes[:, 0], lengths=np.full(100, 70), horizon=70,
+                            size=(600, 300))
+    assert image.shape == (300, 600, 3)
+    panel = image[60:240, 60:200].astype(int)  # inside the left (travel) heat map
+    assert np.abs(np.diff(panel, axis=0)).mean() < 1.0  # stripes: nothing changes upwards (z[1])
+    assert np.abs(panel[:, -1] - panel[:, 0]).mean() > 50  # ... and a lot changes to the right (z[0])
+    no_position = skill_map_image(codes, None, np.full(100, 70), 70)
+    assert no_position.std() > 10  # the length panel alone
+
+
+def test_level_skill_map_of_a_model():
+    model = tiny_hierarchy()
+    batch, _ = rollout(model, 2, torch.from_numpy(latent_grid(4, 2)), BatchCartPoleMod(16, seed=0))
+    from sb3_hlsl.envs import env_descriptor
+
+    image = level_skill_map(model, 2, batch, env_descriptor(BatchCartPoleMod(1)))
+    assert image.ndim == 3 and image.std() > 10
 
 
 @pytest.mark.skipif(

@@ -39,6 +39,7 @@ from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.batch import make_batch_env
 from sb3_hlsl.envs.descriptor import EnvDescriptor
 from sb3_hlsl.evaluation.latent_map import latent_map_image
+from sb3_hlsl.evaluation.skill_map import skill_map_image
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
@@ -55,6 +56,7 @@ __all__ = [
     "atlas_grid",
     "atlas_rollouts",
     "level_latent_map",
+    "level_skill_map",
     "save_png",
     "skill_atlas_figure",
     "skill_atlas_image",
@@ -324,6 +326,21 @@ def level_latent_map(
     return latent_map_image(
         mu.numpy(), logvar.numpy(), batch.lengths.numpy(), hierarchy.horizon(level),
         title=title or f"level {level}: posteriors of {len(batch)} grid skills", size=size,
+    )
+
+
+def level_skill_map(
+    hierarchy: SkillHierarchy, level: int, batch: TrajectoryBatch, descriptor: EnvDescriptor, title: str = ""
+) -> np.ndarray:
+    """The skill map (travel and length over the grid of z) of a level's grid rollouts ``batch`` (from reset)."""
+    lengths = batch.lengths.numpy()
+    travel = None
+    if descriptor.position_dim is not None:
+        x = batch.observations[..., descriptor.position_dim].double().numpy()  # (N, T)
+        travel = x[np.arange(len(x)), lengths - 1] - x[:, 0]
+    return skill_map_image(
+        batch.skills.numpy(), travel, lengths, hierarchy.horizon(level),
+        title=title or f"level {level}: what the {len(batch)} grid skills do (one rollout from reset each)",
     )
 
 

@@ -32,6 +32,7 @@ from sb3_hlsl.evaluation.atlas import (
     DEFAULT_ATLAS_POINTS,
     atlas_rollouts,
     level_latent_map,
+    level_skill_map,
     save_png,
     skill_atlas_image,
 )
@@ -104,7 +105,7 @@ class Report:
     :param metrics: the content of ``metrics.json``.
     :param metrics_path: ``metrics.json``.
     :param markdown_path: ``report.md``.
-    :param images: level -> {"atlas": path, "latent_map": path} of the pictures written.
+    :param images: level -> {"atlas": path, "latent_map": path, "skill_map": path} of the pictures written.
     :param notes: problems that did not stop the report (e.g. Matplotlib missing).
     """
 
@@ -252,6 +253,14 @@ def markdown_report(
                 f"![level {level} latent map]({os.path.relpath(files['latent_map'], out_dir)})",
                 "",
             ]
+        if "skill_map" in files:
+            lines += [
+                "Skill map: the cart's travel and the trajectory length of every grid skill, at its z (a latent "
+                "dimension the skills do not use shows as stripes along it).",
+                "",
+                f"![level {level} skill map]({os.path.relpath(files['skill_map'], out_dir)})",
+                "",
+            ]
     return "\n".join(lines)
 
 
@@ -268,7 +277,8 @@ def write_report(
 ) -> Report:
     """Measure every level of ``hierarchy`` on ``env_id`` and write metrics.json, report.md and the pictures.
 
-    Files in ``out_dir``: ``metrics.json``, ``report.md``, ``atlas_level{L}.png``, ``latent_map_level{L}.png``.
+    Files in ``out_dir``: ``metrics.json``, ``report.md``, ``atlas_level{L}.png``, ``latent_map_level{L}.png``
+    and, for a 2-d latent, ``skill_map_level{L}.png``.
 
     :param model_path: recorded in the report (where the measured model lives).
     :param grid_points: metrics (and latent map) grid points per latent dimension (20: the training grid).
@@ -314,6 +324,9 @@ def write_report(
                 title=f"level {level}: posteriors of {len(batch)} grid skills (from reset)",
             )
             files["latent_map"] = save_png(latent, out / f"latent_map_level{level}.png")
+            if hierarchy.latent_dim == 2:
+                skill_map = level_skill_map(hierarchy, level, batch, descriptor)
+                files["skill_map"] = save_png(skill_map, out / f"skill_map_level{level}.png")
             pictures[level] = files
         except DependencyNotInstalled as err:
             notes.append(f"pictures skipped: {err}")
