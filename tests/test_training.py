@@ -664,3 +664,22 @@ def test_warm_start_share_starts_the_unbootstrapped_level_phases_partly_warm(mon
     level1 = [k for k in runs[0.0] if ".levels.0." in k]
     assert all(torch.equal(runs[0.0][k], runs[0.5][k]) for k in level1)
     assert any(not torch.equal(runs[0.0][k], runs[0.5][k]) for k in runs[0.0] if ".levels.1." in k)
+
+
+@pytest.mark.parametrize(("top", "expected"), [(None, {2: 1.0, 3: 1.0}), (2, {2: 1.0, 3: 0.0})])
+def test_free_bits_top_level_picks_the_levels_with_a_kl_floor(monkeypatch, top, expected):
+    """``free_bits_top_level=2``: level 2 trains with the floor, level 3 with the reference's KL."""
+    from conftest import tiny_model
+
+    seen: dict[int, set[float]] = {}
+    real = trainer_mod.train_vae
+
+    def spy(hierarchy, level, *args, free_bits=0.0, **kwargs):
+        seen.setdefault(level, set()).add(free_bits)
+        return real(hierarchy, level, *args, free_bits=free_bits, **kwargs)
+
+    monkeypatch.setattr(trainer_mod, "train_vae", spy)
+    tiny_model(free_bits=1.0, free_bits_top_level=top).learn()
+    assert seen[2] == {expected[2]} and seen[3] == {expected[3]}  # (train_vae ignores it at level 1)
+    with pytest.raises(ValueError, match="free_bits_top_level must be None or a level >= 2"):
+        TrainSettings(free_bits_top_level=1)

@@ -51,6 +51,9 @@ class TrainSettings:
         dimension's posterior onto the prior below it, against the collapse of one dimension
         (docs/deviations.md). The skill selection's KL is never clamped. 0: the reference (its KL
         tolerance is 0).
+    :param free_bits_top_level: the highest level ``free_bits`` applies to (levels 2 .. this one);
+        None: every level >= 2. ``2`` keeps level 2's dimensions alive and leaves level 3 the
+        reference's loss (docs/deviations.md).
     :param warm_start_share: share of the rollouts of a level >= 2 phase that is not bootstrapped
         (every phase of the top level, and level 2 before level 3 exists) that start where a random
         grid skill of the same level (the phase-start model, its full horizon) left the cart,
@@ -85,6 +88,7 @@ class TrainSettings:
     fix_random_bootstrap_split: bool = True
     skip_discarded_sampling: bool = True
     free_bits: float = 0.0
+    free_bits_top_level: int | None = None
     warm_start_share: float = 0.0
 
     def __post_init__(self) -> None:
@@ -107,6 +111,9 @@ class TrainSettings:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.free_bits >= 0.0:
             raise ValueError(f"free_bits must be >= 0 (nats per latent dimension), got {self.free_bits!r}")
+        top = self.free_bits_top_level
+        if top is not None and (isinstance(top, bool) or not isinstance(top, int) or top < 2):
+            raise ValueError(f"free_bits_top_level must be None or a level >= 2, got {top!r}")
         for name in ("argmax_percentile", "warm_percentile"):
             if not 0.0 <= getattr(self, name) <= 100.0:
                 raise ValueError(f"{name} must be in [0, 100], got {getattr(self, name)!r}")

@@ -474,8 +474,13 @@ class HLSLTrainer:
         return train_vae(
             self.hierarchy, level, data, epochs, beta_mode, self._phase.optimizer, self.generator,
             batch_size=s.batch_size, clip_value=s.grad_clip_value, clip_norm=s.grad_clip_norm,
-            mask_padding=s.fix_mask_padding, free_bits=s.free_bits, on_step=on_step,
+            mask_padding=s.fix_mask_padding, free_bits=self._free_bits(level), on_step=on_step,
         )
+
+    def _free_bits(self, level: int) -> float:
+        """The KL floor of ``level``'s ELBO: ``free_bits`` up to ``free_bits_top_level``, none above."""
+        top = self.settings.free_bits_top_level
+        return self.settings.free_bits if top is None or level <= top else 0.0
 
     def _grid_diagnostics(
         self, level: int, hooks: TrainerHooks
