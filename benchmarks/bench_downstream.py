@@ -217,6 +217,19 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def against_controller(rows: list[dict[str, Any]]) -> list[str]:
+    """One line per task with a controller run: each learning agent's mean return as a share of the ceiling."""
+    lines = []
+    for task in dict.fromkeys(r["task"] for r in rows):
+        ceiling = next((r["return_mean"] for r in rows if r["task"] == task and r["agent"] == "controller"), None)
+        if not ceiling:
+            continue
+        shares = [f"{r['agent']} {r['return_mean'] / ceiling:.1%}" for r in rows
+                  if r["task"] == task and r["agent"] != "controller"]
+        lines.append(f"{task}: share of the controller's return ({ceiling:.3g}): " + ", ".join(shares))
+    return lines
+
+
 def binned_curve(episodes: list[tuple[int, float, bool | None]], budget: int, n_bins: int = 40) -> dict[str, list]:
     """Training episodes -> mean return / success per primitive-step bin (None where no episode ended).
 
@@ -304,6 +317,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         cfg = saved["config"]
         summary = summarise(saved["runs"], cfg["tasks"], cfg["agents"])
         print(f"{cfg['command']}\n{cfg['machine']}\n{format_table(summary)}")
+        for line in against_controller(summary):
+            print(line)
         plot_curves(saved["runs"], cfg["tasks"], cfg["agents"], out / "downstream_curves.png")
         return summary
     model_path = args.model
@@ -352,6 +367,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     print(f"\nfinal greedy evaluation ({args.eval_episodes} episodes per agent), mean over seeds "
           f"[95% bootstrap CI]; budget {args.budget:,} primitive steps; total {time.perf_counter() - start:.0f}s")
     print(table)
+    for line in against_controller(summary):
+        print(line)
     if plot_curves(runs, args.tasks, args.agents, out / "downstream_curves.png"):
         print(f"learning curves: {out / 'downstream_curves.png'}")
     print(f"results: {out / 'downstream.json'}")
