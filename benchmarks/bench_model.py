@@ -113,7 +113,8 @@ def bench_train_step(
     optimiser = make_optimizer(model, level, settings.learning_rate)
     gen = torch.Generator().manual_seed(seed)
     kwargs = {"batch_size": batch_size, "clip_value": settings.grad_clip_value, "clip_norm": settings.grad_clip_norm,
-              "mask_padding": settings.fix_mask_padding, "free_bits": settings.free_bits}
+              "mask_padding": settings.fix_mask_padding, "free_bits": settings.free_bits,
+              "beta_target": settings.beta_target}
     train_vae(model, level, data.select(range(batch_size * max(warmup, 1))), 1, "logistic", optimiser, gen, **kwargs)
     times = []
     for _ in range(5):

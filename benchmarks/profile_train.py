@@ -46,7 +46,7 @@ def profile_level(model: HLSL, level: int, samples: int, top: int) -> dict[str, 
     generator = torch.Generator().manual_seed(0)
     kwargs = {"batch_size": settings.batch_size, "clip_value": settings.grad_clip_value,
               "clip_norm": settings.grad_clip_norm, "mask_padding": settings.fix_mask_padding,
-              "free_bits": settings.free_bits}
+              "free_bits": settings.free_bits, "beta_target": settings.beta_target}
     train_vae(hierarchy, level, data.select(range(16)), 1, "logistic", optimizer, generator, **kwargs)  # warm-up
 
     times = []

@@ -584,7 +584,8 @@ _PAPER = TrainSettings()
 #: train_vae's keyword settings, the paper's values (their one home is TrainSettings)
 TRAIN_VAE_SETTINGS = {"batch_size": _PAPER.batch_size, "clip_value": _PAPER.grad_clip_value,
                       "clip_norm": _PAPER.grad_clip_norm, "mask_padding": _PAPER.fix_mask_padding,
-                      "free_bits": _PAPER.free_bits}
+                      "free_bits": _PAPER.free_bits,
+                      "beta_target": _PAPER.beta_target}
 
 
 @pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
@@ -683,3 +684,26 @@ def test_free_bits_top_level_picks_the_levels_with_a_kl_floor(monkeypatch, top, 
     assert seen[2] == {expected[2]} and seen[3] == {expected[3]}  # (train_vae ignores it at level 1)
     with pytest.raises(ValueError, match="free_bits_top_level must be None or a level >= 2"):
         TrainSettings(free_bits_top_level=1)
+
+
+def test_beta_target_sets_the_kl_weight_of_levels_2_and_up(monkeypatch):
+    """``beta_target``: the constant phases of levels >= 2 use it, the annealed ones rise to it; level 1 keeps 1."""
+    from conftest import MULTI_ITERATION_SCHEDULE, tiny_model
+
+    betas: dict[int, list[float]] = {}
+    real = trainer_mod.train_vae
+
+    def spy(hierarchy, level, *args, on_step=None, **kwargs):
+        def record(scalars, on_step=on_step, level=level):
+            betas.setdefault(level, []).append(scalars["beta"])
+            if on_step is not None:
+                on_step(scalars)
+
+        return real(hierarchy, level, *args, on_step=record, **kwargs)
+
+    monkeypatch.setattr(trainer_mod, "train_vae", spy)
+    tiny_model(schedule=MULTI_ITERATION_SCHEDULE, beta_target=0.3).learn()
+    assert max(betas[1]) > 0.99  # level 1 anneals to the reference's 1, not to the target
+    assert max(betas[2]) == pytest.approx(0.3) and min(betas[2]) < 0.3  # annealed up to the target, then held
+    with pytest.raises(ValueError, match=r"beta_target must be in \(0, 1\]"):
+        TrainSettings(beta_target=0.0)

@@ -54,6 +54,9 @@ class TrainSettings:
     :param free_bits_top_level: the highest level ``free_bits`` applies to (levels 2 .. this one);
         None: every level >= 2. ``2`` keeps level 2's dimensions alive and leaves level 3 the
         reference's loss (docs/deviations.md).
+    :param beta_target: the weight of the KL term at levels >= 2 once annealed (the logistic schedule
+        rises to it; the constant phases use it): below 1 the ELBO trades less information for
+        prior fit, against the collapse of one dimension (docs/deviations.md). 1: the reference.
     :param warm_start_share: share of the rollouts of a level >= 2 phase that is not bootstrapped
         (every phase of the top level, and level 2 before level 3 exists) that start where a random
         grid skill of the same level (the phase-start model, its full horizon) left the cart,
@@ -89,6 +92,7 @@ class TrainSettings:
     skip_discarded_sampling: bool = True
     free_bits: float = 0.0
     free_bits_top_level: int | None = None
+    beta_target: float = 1.0
     warm_start_share: float = 0.0
 
     def __post_init__(self) -> None:
@@ -111,6 +115,8 @@ class TrainSettings:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.free_bits >= 0.0:
             raise ValueError(f"free_bits must be >= 0 (nats per latent dimension), got {self.free_bits!r}")
+        if not 0.0 < self.beta_target <= 1.0:
+            raise ValueError(f"beta_target must be in (0, 1], got {self.beta_target!r}")
         top = self.free_bits_top_level
         if top is not None and (isinstance(top, bool) or not isinstance(top, int) or top < 2):
             raise ValueError(f"free_bits_top_level must be None or a level >= 2, got {top!r}")

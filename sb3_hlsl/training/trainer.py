@@ -474,7 +474,8 @@ class HLSLTrainer:
         return train_vae(
             self.hierarchy, level, data, epochs, beta_mode, self._phase.optimizer, self.generator,
             batch_size=s.batch_size, clip_value=s.grad_clip_value, clip_norm=s.grad_clip_norm,
-            mask_padding=s.fix_mask_padding, free_bits=self._free_bits(level), on_step=on_step,
+            mask_padding=s.fix_mask_padding, free_bits=self._free_bits(level),
+            beta_target=s.beta_target if level >= 2 else 1.0, on_step=on_step,
         )
 
     def _free_bits(self, level: int) -> float:

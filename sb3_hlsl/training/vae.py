@@ -125,13 +125,15 @@ def train_vae(
     clip_norm: float,
     mask_padding: bool,
     free_bits: float,
+    beta_target: float,
     on_step: StepHook | None = None,
 ) -> TrainStats:
     """Train level ``level`` on ``data`` for ``epochs`` epochs (reshuffled each epoch).
 
     The keyword settings have no defaults here: their one home is :class:`~sb3_hlsl.training.settings.TrainSettings`.
 
-    Beta follows ``beta_mode`` ("logistic" restarts at every call; "const" is 1). Each step clips
+    Beta follows ``beta_mode`` ("logistic" restarts at every call and rises to ``beta_target``; "const"
+    is ``beta_target``, 1 in the reference). Each step clips
     gradients element-wise to [-clip_value, clip_value], then to global norm ``clip_norm``.
     Raises :class:`NonFiniteLossError` BEFORE the optimiser step if the loss or a gradient is not
     finite, so the parameters stay the last good ones.
@@ -149,7 +151,7 @@ def train_vae(
         None if level == 1 else data.lengths, horizon, default_tail_length(level), mask_padding
     )
     per_epoch = n_batches(n, batch_size)
-    schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size)
+    schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size, target=beta_target)
     params = [p for group in optimizer.param_groups for p in group["params"]]
     stats = TrainStats()
     step = 0
