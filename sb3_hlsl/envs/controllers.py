@@ -23,7 +23,7 @@ def _linearise(step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """(A (4, 4), B (4, 1)) of one CartPole-mod step about the upright rest state, by central differences."""
 
     def f(state: np.ndarray, force: float) -> np.ndarray:
-        return np.array(cartpole_update(*state, force), dtype=np.float64)
+        return np.array(cartpole_update(state[0], state[1], state[2], state[3], force), dtype=np.float64)
 
     zero = np.zeros(4)
     a = np.zeros((4, 4))

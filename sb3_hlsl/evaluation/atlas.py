@@ -333,6 +333,8 @@ def level_skill_map(
     hierarchy: SkillHierarchy, level: int, batch: TrajectoryBatch, descriptor: EnvDescriptor, title: str = ""
 ) -> np.ndarray:
     """The skill map (travel and length over the grid of z) of a level's grid rollouts ``batch`` (from reset)."""
+    if batch.skills is None:
+        raise ValueError("the skill map needs the grid codes of the rollouts (batch.skills)")
     lengths = batch.lengths.numpy()
     travel = None
     if descriptor.position_dim is not None:
