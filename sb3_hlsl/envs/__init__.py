@@ -1,10 +1,13 @@
 """Environments: CartPole-mod (single and batched), the ``BatchEnv`` interface and its Gymnasium adaptor.
 
-Importing this module registers two Gymnasium ids (guarded, so re-imports do not warn):
+Importing this module registers the Gymnasium ids (guarded, so re-imports do not warn):
 
 - ``"CartPole-mod"``: the HLSL training env (45-degree angle limit, |x| <= 1000, 1000-step limit);
 - ``"CartPole-mod-eval"``: the evaluation / video variant (docs/algorithm.md, section 0.2): 50 degrees,
   |x| <= 100, 2400-step limit, zoomed-out rendering for the wide track.
+
+and the downstream tasks of :mod:`sb3_hlsl.envs.tasks` (``"CartPole-mod-travel"``,
+``"CartPole-mod-speed"``, ``"CartPole-mod-hold"``).
 
 ``gym.make("sb3_hlsl:CartPole-mod")`` works in a fresh process: the ``module:`` prefix imports
 ``sb3_hlsl``, which imports this module.
