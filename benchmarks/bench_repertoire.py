@@ -43,6 +43,9 @@ def main() -> None:
     parser.add_argument("models", nargs="+")
     parser.add_argument("--env", default="CartPole-mod")
     parser.add_argument("--seed", type=int, default=0, help="seed of the reset states and folds")
+    parser.add_argument("--latent-scale", type=float, default=None,
+                        help="z = scale * action for the warm-up, still-grid and chained skills (default: "
+                             "SkillWrapper's 2.326)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
 
@@ -51,7 +54,8 @@ def main() -> None:
         model = HLSL.load(path)
         for level in range(1, model.n_levels + 1):
             started = time.perf_counter()
-            values = repertoire_metrics(model.hierarchy, level, args.env, seed=args.seed).to_dict()
+            scale = {} if args.latent_scale is None else {"latent_scale": args.latent_scale}
+            values = repertoire_metrics(model.hierarchy, level, args.env, seed=args.seed, **scale).to_dict()
             values["seconds"] = time.perf_counter() - started
             rows.append({"model": path, **values, "level": level})
     print("| model | level | " + " | ".join(COLUMNS) + " | s |")
