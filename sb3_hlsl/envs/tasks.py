@@ -61,7 +61,7 @@ __all__ = [
 TRAVEL_TASK_ID = "CartPole-mod-travel"
 SPEED_TASK_ID = "CartPole-mod-speed"
 HOLD_TASK_ID = "CartPole-mod-hold"
-#: both tasks keep CartPole-mod's 1000-step episode
+#: every task keeps CartPole-mod's 1000-step episode
 TASK_EPISODE_STEPS = 1000
 
 
@@ -106,7 +106,47 @@ class TravelTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, float(success), bool(terminated or success), bool(truncated), {**info, "is_success": success}
 
 
-class TargetSpeedTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
+def _check_finite(name: str, value: float) -> float:
+    if not (isinstance(value, int | float | np.integer | np.floating) and math.isfinite(value)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+class _InBandTask(gym.Wrapper):
+    """What the shaped tasks share: a per-step reward and an in-band count that makes the episode a success.
+
+    ``info["is_success"]`` turns True once ``success_steps`` steps of the episode were in the band
+    (not necessarily consecutive) and stays True. The step the pole falls on earns nothing and does
+    not count. Subclasses say, in :meth:`_score`, what one balanced step earns and whether it is in
+    the band.
+    """
+
+    def __init__(self, env: gym.Env, task: str, success_steps: int) -> None:
+        gym.Wrapper.__init__(self, env)
+        _check_cartpole_obs(env, task)
+        if not isinstance(success_steps, int | np.integer) or success_steps < 1:
+            raise ValueError(f"success_steps must be a positive integer, got {success_steps!r}")
+        self.success_steps = int(success_steps)
+        self.steps_in_band = 0
+
+    def _score(self, obs: np.ndarray) -> tuple[float, bool]:
+        """(reward, in the band) of a step that did not end in a fall."""
+        raise NotImplementedError
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.steps_in_band = 0
+        return obs, {**info, "is_success": False, "steps_in_band": 0}
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        reward, in_band = (0.0, False) if terminated else self._score(obs)
+        self.steps_in_band += int(in_band)
+        info = {**info, "is_success": self.steps_in_band >= self.success_steps, "steps_in_band": self.steps_in_band}
+        return obs, reward, bool(terminated), bool(truncated), info
+
+
+class TargetSpeedTask(_InBandTask, gym.utils.RecordConstructorArgs):
     """Shaped speed tracking: reward ``exp(-0.5 ((x_dot - v*) / tol)^2)`` per balanced step.
 
     Why this shape: a Gaussian of the speed error is dense near the target (a gradient to follow)
@@ -126,35 +166,16 @@ class TargetSpeedTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(
             self, target_speed=target_speed, tolerance=tolerance, success_steps=success_steps
         )
-        gym.Wrapper.__init__(self, env)
-        _check_cartpole_obs(env, "TargetSpeedTask")
-        if not (isinstance(target_speed, int | float | np.integer | np.floating) and math.isfinite(target_speed)):
-            raise ValueError(f"target_speed must be a finite number, got {target_speed!r}")
-        self.target_speed = float(target_speed)
+        _InBandTask.__init__(self, env, "TargetSpeedTask", success_steps)
+        self.target_speed = _check_finite("target_speed", target_speed)
         self.tolerance = _check_positive("tolerance", tolerance)
-        if not isinstance(success_steps, int | np.integer) or success_steps < 1:
-            raise ValueError(f"success_steps must be a positive integer, got {success_steps!r}")
-        self.success_steps = int(success_steps)
-        self.steps_in_band = 0
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)
-        self.steps_in_band = 0
-        return obs, {**info, "is_success": False, "steps_in_band": 0}
-
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        obs, _, terminated, truncated, info = self.env.step(action)
+    def _score(self, obs: np.ndarray) -> tuple[float, bool]:
         error = (float(obs[1]) - self.target_speed) / self.tolerance
-        if terminated:  # the pole fell: no reward, and the step does not count
-            reward = 0.0
-        else:
-            reward = math.exp(-0.5 * error * error)
-            self.steps_in_band += int(abs(error) <= 1.0)
-        info = {**info, "is_success": self.steps_in_band >= self.success_steps, "steps_in_band": self.steps_in_band}
-        return obs, reward, bool(terminated), bool(truncated), info
+        return math.exp(-0.5 * error * error), abs(error) <= 1.0
 
 
-class PositionHoldTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class PositionHoldTask(_InBandTask, gym.utils.RecordConstructorArgs):
     """Shaped position hold: reward ``exp(-0.5 ((x - x*) / width)^2)`` per step with the pole upright.
 
     Why this task: it asks for the two things a downstream agent most needs from a skill vocabulary
@@ -183,35 +204,17 @@ class PositionHoldTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(
             self, target_x=target_x, width=width, band=band, upright=upright, success_steps=success_steps
         )
-        gym.Wrapper.__init__(self, env)
-        _check_cartpole_obs(env, "PositionHoldTask")
-        if not (isinstance(target_x, int | float | np.integer | np.floating) and math.isfinite(target_x)):
-            raise ValueError(f"target_x must be a finite number, got {target_x!r}")
-        self.target_x = float(target_x)
+        _InBandTask.__init__(self, env, "PositionHoldTask", success_steps)
+        self.target_x = _check_finite("target_x", target_x)
         self.width = _check_positive("width", width)
         self.band = _check_positive("band", band)
         self.upright = _check_positive("upright", upright)
-        if not isinstance(success_steps, int | np.integer) or success_steps < 1:
-            raise ValueError(f"success_steps must be a positive integer, got {success_steps!r}")
-        self.success_steps = int(success_steps)
-        self.steps_in_band = 0
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)
-        self.steps_in_band = 0
-        return obs, {**info, "is_success": False, "steps_in_band": 0}
-
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        obs, _, terminated, truncated, info = self.env.step(action)
-        error = (float(obs[0]) - self.target_x) / self.width
-        upright = abs(float(obs[2])) <= self.upright
-        if terminated or not upright:  # fallen, or leaning past the gate: no reward, no in-band step
-            reward = 0.0
-        else:
-            reward = math.exp(-0.5 * error * error)
-            self.steps_in_band += int(abs(float(obs[0]) - self.target_x) <= self.band)
-        info = {**info, "is_success": self.steps_in_band >= self.success_steps, "steps_in_band": self.steps_in_band}
-        return obs, reward, bool(terminated), bool(truncated), info
+    def _score(self, obs: np.ndarray) -> tuple[float, bool]:
+        if abs(float(obs[2])) > self.upright:  # leaning past the gate: no reward, not in the band
+            return 0.0, False
+        offset = float(obs[0]) - self.target_x
+        return math.exp(-0.5 * (offset / self.width) ** 2), abs(offset) <= self.band
 
 
 def make_travel_env(target_x: float = 10.0, **cartpole_kwargs: Any) -> TravelTask:

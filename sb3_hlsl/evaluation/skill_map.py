@@ -61,21 +61,20 @@ def skill_map_image(
         image[cells[:, 1], cells[:, 0]] = values
         return image
 
-    panels = [] if travel is None else [("cart travel from reset (m)", as_image(np.asarray(travel, float)), "coolwarm")]
-    panels.append(("trajectory length (steps)", as_image(lengths), "viridis"))
+    panels: list[tuple[str, np.ndarray, str, tuple[float, float]]] = []
+    if travel is not None:  # symmetric about 0, so left and right read alike
+        travel_image = as_image(np.asarray(travel, dtype=np.float64))
+        bound = float(np.nanmax(np.abs(travel_image))) or 1.0
+        panels.append(("cart travel from reset (m)", travel_image, "coolwarm", (-bound, bound)))
+    panels.append(("trajectory length (steps)", as_image(lengths), "viridis", (0.0, float(horizon))))
     dpi = 100
     fig = Figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
     extent = (z0[0], z0[-1], z1[0], z1[-1])
-    for k, (label, image, cmap) in enumerate(panels):
+    for k, (label, image, cmap, (low, high)) in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), k + 1)
-        if cmap == "coolwarm":  # travel: symmetric about 0, so left and right read alike
-            bound = float(np.nanmax(np.abs(image))) or 1.0
-            limits = (-bound, bound)
-        else:
-            limits = (0.0, float(horizon))
         shown = ax.imshow(image, origin="lower", extent=extent, aspect="auto", cmap=cmap,
-                          vmin=limits[0], vmax=limits[1], interpolation="nearest")
+                          vmin=low, vmax=high, interpolation="nearest")
         fig.colorbar(shown, ax=ax, fraction=0.046, pad=0.04, label=label)
         ax.set_xlabel("z[0]")
         ax.set_ylabel("z[1]")
