@@ -140,6 +140,26 @@ def ctrl_c_raises():
 
 
 @pytest.mark.usefixtures("ctrl_c_raises")
+def test_a_ctrl_c_while_a_pipe_message_is_read_waits_for_the_whole_message():
+    """The driver's Ctrl-C is held back until the message is read whole (else the pipe is left mid-message)."""
+    import multiprocessing
+
+    from sb3_hlsl.runs.local import _interrupt_after
+
+    reader, writer = multiprocessing.Pipe(duplex=False)
+    writer.send(("progress", {"phase": 1}))
+    got = []
+    with pytest.raises(KeyboardInterrupt), _interrupt_after():
+        os.kill(os.getpid(), signal.SIGINT)  # arrives before the read
+        time.sleep(0.05)
+        got.append(reader.recv())
+    assert got == [("progress", {"phase": 1})]  # read whole first, interrupted after
+    writer.send("next")
+    assert reader.recv() == "next"  # the pipe is still in step
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is back
+
+
+@pytest.mark.usefixtures("ctrl_c_raises")
 def test_ctrl_c_stops_every_worker_with_resumable_checkpoints(tmp_path: pathlib.Path):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()

@@ -14,7 +14,10 @@ Interrupts: workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process
 second interrupt during the first one's save would lose it). The driver catches the Ctrl-C and
 sends each worker one SIGTERM, which the worker turns into a single KeyboardInterrupt: HLSL rolls
 back to the last finished iteration and saves ``checkpoints/interrupted.zip``. A worker whose
-driver has died stops the same way at its next iteration.
+driver has died stops the same way at its next iteration. The driver reads each pipe message whole
+before it lets a Ctrl-C through (:func:`_interrupt_after`): a KeyboardInterrupt between a message's
+length header and its body would leave the pipe mid-message, and the cleanup's next read would
+unpickle garbage.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import multiprocessing.connection
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -63,6 +67,28 @@ def _worker_main(task: SeedTask, conn: multiprocessing.connection.Connection) ->
     sys.exit(0 if result["status"] == "done" else 1)
 
 
+@contextlib.contextmanager
+def _interrupt_after() -> Any:
+    """Hold a Ctrl-C (SIGINT) back until the block is done, then deliver it as the old handler would.
+
+    Only the main thread can set signal handlers; elsewhere the block runs unprotected.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            if callable(previous):
+                previous(signal.SIGINT, None)
+            elif previous == signal.SIG_DFL:
+                raise KeyboardInterrupt
+
+
 def _death(exitcode: int | None) -> str:
     if exitcode is not None and exitcode < 0:
         try:
@@ -93,11 +119,12 @@ def run_local(
         """Handle what ``conn`` holds; False once the pipe is closed."""
         try:
             while conn.poll():
-                kind, payload = conn.recv()
-                if kind == "result":
-                    results[seed] = payload
-                else:
-                    on_message(seed, payload)
+                with _interrupt_after():  # a message is read and stored whole, or not at all
+                    kind, payload = conn.recv()
+                    if kind == "result":
+                        results[seed] = payload
+                    else:
+                        on_message(seed, payload)
         except (EOFError, OSError):
             return False
         return True
