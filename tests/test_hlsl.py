@@ -86,6 +86,10 @@ def test_schedule_options() -> None:
     assert quick.settings_kwargs["grid_points_per_dim"] == 5  # the quick schedule's small grid
     two_levels = HLSL("CartPole-mod", n_levels=2, seed=0)
     assert two_levels.schedule == build_schedule(2)
+    late = HLSL("CartPole-mod", late_repulsion=True, seed=0)
+    assert late.schedule == build_schedule(3, late_repulsion=True) != default.schedule
+    with pytest.raises(ValueError, match="'default' schedule only"):
+        HLSL("CartPole-mod", schedule="quick", late_repulsion=True)
     phases = [Phase(**p) for p in MULTI_ITERATION_SCHEDULE]
     assert tiny_model(schedule=phases).schedule == phases
     assert tiny_model(schedule=MULTI_ITERATION_SCHEDULE).schedule == phases  # dicts work too

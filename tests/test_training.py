@@ -9,6 +9,7 @@ exactly), not about how good the skills get.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import io
 import math
 from dataclasses import dataclass, field
@@ -24,7 +25,14 @@ import sb3_hlsl.training.trainer as trainer_mod
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.level_sets import FROM_RESET, StartVariant
-from sb3_hlsl.training.schedule import Phase, as_schedule, build_schedule, default_schedule, quick_schedule
+from sb3_hlsl.training.schedule import (
+    Phase,
+    as_schedule,
+    build_schedule,
+    default_schedule,
+    quick_schedule,
+    resolve_schedule,
+)
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.training.trainer import HLSLTrainer, IterationRecord, TrainerHooks
 from sb3_hlsl.training.vae import NonFiniteLossError, make_optimizer, train_vae
@@ -100,6 +108,24 @@ def test_build_schedule_four_levels():
     for i, p in enumerate(phases):  # every bootstrap level was trained before the phase
         assert p.bootstrap is None or p.bootstrap in {q.level for q in phases[:i]}
     assert build_schedule(1) == [Phase(1, 7, 5)]
+
+
+def test_late_repulsion_keeps_repulsion_iterations_in_the_late_cycles_only():
+    reference, late = build_schedule(3), build_schedule(3, late_repulsion=True)
+    assert len(late) == len(reference) == 19
+    changed = [i for i, (a, b) in enumerate(zip(reference, late, strict=True)) if a != b]
+    assert changed == [13, 14, 15, 16, 17, 18]  # the 3rd and 4th full cycles, nothing before
+    for i in changed:
+        a, b = reference[i], late[i]
+        assert a.annealed_iterations == 0
+        assert b.annealed_iterations == {1: 2, 2: 2, 3: 3}[b.level] <= b.iterations
+        # only the repulsion iterations move: lengths, KL weight rules and bootstraps stay the reference's
+        assert dataclasses.replace(b, annealed_iterations=0) == a
+    assert resolve_schedule("default", 3, late_repulsion=True) == late
+    with pytest.raises(ValueError, match="late_repulsion shapes the 'default' schedule"):
+        resolve_schedule("quick", 3, late_repulsion=True)
+    with pytest.raises(TypeError, match="late_repulsion must be True or False"):
+        resolve_schedule("default", 3, late_repulsion=1)
 
 
 def test_quick_schedule_trains_every_level_once():
@@ -707,3 +733,33 @@ def test_beta_target_sets_the_kl_weight_of_levels_2_and_up(monkeypatch):
     assert max(betas[2]) == pytest.approx(0.3) and min(betas[2]) < 0.3  # annealed up to the target, then held
     with pytest.raises(ValueError, match=r"beta_target must be in \(0, 1\]"):
         TrainSettings(beta_target=0.0)
+
+
+def test_diversity_weight_adds_behaviour_novelty_to_the_level_selection(monkeypatch):
+    """``diversity_weight``: levels >= 2 select with ``w * novelty`` added to the log weights; 0 is the reference."""
+    from conftest import MULTI_ITERATION_SCHEDULE, tiny_model
+
+    real_novelty, real_resample = trainer_mod.behaviour_novelty, trainer_mod.residual_resample
+    novelties: list[np.ndarray] = []
+    resampled: list[np.ndarray] = []
+    monkeypatch.setattr(trainer_mod, "behaviour_novelty", lambda f: novelties.append(real_novelty(f)) or novelties[-1])
+    monkeypatch.setattr(
+        trainer_mod, "residual_resample", lambda w, *a, **k: resampled.append(np.array(w)) or real_resample(w, *a, **k)
+    )
+    tiny_model(schedule=MULTI_ITERATION_SCHEDULE).learn()
+    assert not novelties  # the reference never computes it
+    reference_weights = resampled[:]
+    resampled.clear()
+    tiny_model(schedule=MULTI_ITERATION_SCHEDULE, diversity_weight=2.0).learn()
+    # the level-2 phase selects twice (iterations 1 and 2); level 1's selections are untouched
+    assert len(novelties) == 2 and len(resampled) == len(reference_weights)
+    n_primitive = len(resampled) - 2
+    for a, b in zip(reference_weights[:n_primitive], resampled[:n_primitive], strict=True):
+        np.testing.assert_array_equal(a, b)
+    level2 = resampled[n_primitive]
+    finite = np.isfinite(level2)
+    assert finite.sum() == len(novelties[0]) and np.any(novelties[0] > 0)
+    with pytest.raises(ValueError, match="diversity_weight needs an env that declares where its position"):
+        tiny_model("CartPole-v1", diversity_weight=1.0)
+    with pytest.raises(ValueError, match="diversity_weight must be >= 0"):
+        TrainSettings(diversity_weight=-1.0)

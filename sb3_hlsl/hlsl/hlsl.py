@@ -86,6 +86,9 @@ class HLSL(BaseAlgorithm):
         tests and demos), or a list of :class:`~sb3_hlsl.training.schedule.Phase` (or dicts).
     :param n_cycles: full cycles per new top level of the "default" schedule (None: the reference's).
     :param n_level2_cycles: primitive/level-2 cycles before level 3 in "default" (None: the reference's).
+    :param late_repulsion: "default" schedule only: the later full cycles (3rd on) keep repulsion
+        data in their first iterations, as the first two cycles do (not in the paper; False, the
+        reference, has none there; docs/deviations.md, section 5).
     :param checkpoint_dir: folder for a checkpoint after every phase (``phase_XX_levelL.zip`` and
         ``latest.zip``), for the last good model on divergence and for an interrupted run. None:
         no per-phase checkpoints (an interrupt then saves ``hlsl_interrupted.zip`` in the cwd).
@@ -118,6 +121,7 @@ class HLSL(BaseAlgorithm):
         schedule: str | Sequence[Phase | dict[str, Any]] = "default",
         n_cycles: int | None = None,
         n_level2_cycles: int | None = None,
+        late_repulsion: bool = False,
         checkpoint_dir: str | os.PathLike | None = None,
         log_gradient_steps: bool = True,
         log_repertoire: bool = True,
@@ -155,7 +159,9 @@ class HLSL(BaseAlgorithm):
         # Only for a model set up here: SB3's load builds a bare model (_init_setup_model=False) and
         # overwrites the dicts afterwards, so its settings must come from them.
         self._new_settings: TrainSettings | None = train_settings if _init_setup_model else None
-        self.schedule = resolve_schedule(schedule, hierarchy_config.n_levels, n_cycles, n_level2_cycles)
+        self.schedule = resolve_schedule(
+            schedule, hierarchy_config.n_levels, n_cycles, n_level2_cycles, late_repulsion
+        )
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
         self.log_repertoire = log_repertoire

@@ -81,6 +81,7 @@ def build_schedule(
     n_levels: int = 3,
     n_cycles: int = 4,
     n_level2_cycles: int = 2,
+    late_repulsion: bool = False,
 ) -> list[Phase]:
     """The reference schedule's shape for ``n_levels`` levels.
 
@@ -88,6 +89,11 @@ def build_schedule(
     every new top level k >= 3: level k, and ``n_cycles`` full cycles [primitive, levels 2..k-1,
     level k], all lower levels bootstrapped on level k. Cycles 0-1 anneal, later ones are short and
     constant (docs/algorithm.md, section 4). ``build_schedule(3)`` is the reference's 19 phases.
+
+    ``late_repulsion`` (not in the paper; docs/deviations.md, section 5): the later full cycles keep
+    the early cycles' repulsion iterations (2 at the primitive and middle levels, 3 at the top)
+    instead of none, so exploration data keep reaching every level to the end; their KL weight stays
+    at 1 (``beta_const`` / ``consolidate`` are unchanged). False is the reference.
     """
     if n_levels < 1:
         raise ValueError(f"n_levels must be >= 1, got {n_levels}")
@@ -103,11 +109,12 @@ def build_schedule(
         phases.append(Phase(level=top, iterations=4, annealed_iterations=3))
         for i in range(n_cycles):
             early = i <= 1
+            explore = early or late_repulsion  # the cycle samples repulsion data
             phases.append(
                 Phase(
                     level=1,
                     iterations=5 if early else 3,
-                    annealed_iterations=2 if early else 0,
+                    annealed_iterations=2 if explore else 0,
                     bootstrap=top,
                     beta_const=not early,
                     cycle=cycle_index,
@@ -118,7 +125,7 @@ def build_schedule(
                     Phase(
                         level=middle,
                         iterations=5 if early else 3,
-                        annealed_iterations=2 if early else 0,
+                        annealed_iterations=2 if explore else 0,
                         bootstrap=top,
                         consolidate=True,
                         old_model="cycle_start",
@@ -129,7 +136,7 @@ def build_schedule(
                 Phase(
                     level=top,
                     iterations=7 if early else 5,
-                    annealed_iterations=3 if early else 0,
+                    annealed_iterations=3 if explore else 0,
                     consolidate=True,
                     cycle=cycle_index,
                 )
@@ -203,15 +210,24 @@ def resolve_schedule(
     n_levels: int,
     n_cycles: int | None = None,
     n_level2_cycles: int | None = None,
+    late_repulsion: bool = False,
 ) -> list[Phase]:
     """A schedule name ("default", "quick") or a list of phases -> a validated list of phases.
 
-    ``n_cycles`` / ``n_level2_cycles`` shape the "default" schedule (None: :func:`build_schedule`'s values).
+    ``n_cycles`` / ``n_level2_cycles`` / ``late_repulsion`` shape the "default" schedule (None:
+    :func:`build_schedule`'s values); with another schedule ``late_repulsion`` is an error.
     """
+    if not isinstance(late_repulsion, bool):
+        raise TypeError(f"late_repulsion must be True or False, got {late_repulsion!r}")
+    if late_repulsion and not (isinstance(schedule, str) and schedule == "default"):
+        raise ValueError(
+            "late_repulsion shapes the 'default' schedule only; in a list of phases set each phase's "
+            "annealed_iterations instead"
+        )
     if isinstance(schedule, str):
         if schedule == "default":
             shape = {k: v for k, v in (("n_cycles", n_cycles), ("n_level2_cycles", n_level2_cycles)) if v is not None}
-            return build_schedule(n_levels, **shape)
+            return build_schedule(n_levels, **shape, late_repulsion=late_repulsion)
         if schedule == "quick":
             return quick_schedule(n_levels)
         raise ValueError(f"unknown schedule {schedule!r}: use 'default', 'quick' or a list of Phase entries")

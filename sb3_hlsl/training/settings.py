@@ -63,6 +63,12 @@ class TrainSettings:
         instead of from reset. Those phases otherwise never see a state another skill handed
         over, which is what chaining skills through ``SkillWrapper`` asks of them
         (docs/deviations.md). The data size is unchanged. 0: the reference (from reset only).
+    :param diversity_weight: at levels >= 2, the skill selection's log weights also get
+        ``diversity_weight * novelty``, the rarity of each skill's behaviour (its travel and final
+        speed) among the scored skills (:func:`~sb3_hlsl.sampling.selection.behaviour_novelty`), so
+        rare behaviours keep getting data; 1 makes the selection about uniform over behaviours.
+        Needs an env that declares a position (CartPole-mod does); elsewhere it is an error.
+        0: the reference (docs/deviations.md).
     """
 
     grid_points_per_dim: int = 20
@@ -94,6 +100,7 @@ class TrainSettings:
     free_bits_top_level: int | None = None
     beta_target: float = 1.0
     warm_start_share: float = 0.0
+    diversity_weight: float = 0.0
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -115,6 +122,8 @@ class TrainSettings:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.free_bits >= 0.0:
             raise ValueError(f"free_bits must be >= 0 (nats per latent dimension), got {self.free_bits!r}")
+        if not self.diversity_weight >= 0.0:
+            raise ValueError(f"diversity_weight must be >= 0, got {self.diversity_weight!r}")
         if not 0.0 < self.beta_target <= 1.0:
             raise ValueError(f"beta_target must be in (0, 1], got {self.beta_target!r}")
         top = self.free_bits_top_level

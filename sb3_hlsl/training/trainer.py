@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from sb3_hlsl.envs import make_batch_env
+from sb3_hlsl.envs import EnvDescriptor, env_descriptor, make_batch_env
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
@@ -39,7 +39,7 @@ from sb3_hlsl.sampling.primitive import (
     random_action_pairs,
 )
 from sb3_hlsl.sampling.rollout import rollout
-from sb3_hlsl.sampling.selection import latent_grid, residual_resample, selection_log_weights
+from sb3_hlsl.sampling.selection import behaviour_novelty, latent_grid, residual_resample, selection_log_weights
 from sb3_hlsl.training.beta import BetaMode, as_beta_mode
 from sb3_hlsl.training.diagnostics import SkillMetrics, grid_posteriors, skill_metrics
 from sb3_hlsl.training.loss import kl_standard_normal
@@ -150,6 +150,9 @@ class HLSLTrainer:
         self._cycle_of_model: int | None = None
         self._reset_batch: TrajectoryBatch | None = None  # from-reset grid rollouts of the current model
         self._envs: dict[int, BatchEnv] = {}
+        self._descriptor: EnvDescriptor | None = None
+        if self.settings.diversity_weight > 0 and env is not None:
+            self._diversity_descriptor()  # fail now, not after the first level's training
 
     # ------------------------------------------------------------------ public
     @property
@@ -175,6 +178,7 @@ class HLSLTrainer:
         for batch_env in self._envs.values():
             batch_env.close()
         self._envs.clear()
+        self._descriptor = None
         self.env_template = env
 
     def restart(self) -> None:
@@ -425,7 +429,46 @@ class HLSLTrainer:
             mu, logvar = self.hierarchy.encode(level, batch.observations, lengths=batch.lengths)
         kl = kl_standard_normal(mu, logvar).double().numpy()
         cap = self.settings.length_floor_ratio * self.hierarchy.horizon(level)
-        return self._resample(selection_log_weights(kl, batch.lengths.numpy(), cap))
+        log_weights = selection_log_weights(kl, batch.lengths.numpy(), cap)
+        if self.settings.diversity_weight > 0:
+            log_weights = log_weights + self.settings.diversity_weight * self._novelty(batch, log_weights)
+        return self._resample(log_weights)
+
+    def _diversity_descriptor(self) -> EnvDescriptor:
+        """The env's descriptor, for the behaviour features (a one-copy probe, built once per env)."""
+        if self._descriptor is None:
+            if self.env_template is None:
+                raise ValueError("the trainer has no env to sample from: give the model an env (set_env)")
+            probe = make_batch_env(self.env_template, 1, time_limit=False)
+            try:
+                self._descriptor = env_descriptor(probe)
+            finally:
+                probe.close()
+        descriptor = self._descriptor
+        if descriptor.position_dim is None:
+            raise ValueError(
+                "diversity_weight needs an env that declares where its position lives (hlsl_descriptor."
+                "position_dim, as CartPole-mod does); this env declares none: set diversity_weight=0"
+            )
+        return descriptor
+
+    def _novelty(self, batch: TrajectoryBatch, log_weights: np.ndarray) -> np.ndarray:
+        """Behaviour rarity of each scored skill (0 where it has no weight anyway); see ``diversity_weight``.
+
+        Behaviour = travel to the last valid step and the speed there, read from the recorded
+        observations (not the env's final states, which a resumed run does not keep).
+        """
+        descriptor = self._diversity_descriptor()
+        last = (batch.lengths - 1).clamp(min=0)  # (N,)
+        rows = torch.arange(len(batch))
+        obs = batch.observations.double()  # (N, T, obs_dim)
+        features = [obs[rows, last, descriptor.position_dim] - obs[:, 0, descriptor.position_dim]]
+        if descriptor.velocity_dim is not None:
+            features.append(obs[rows, last, descriptor.velocity_dim])
+        candidates = np.isfinite(log_weights)
+        novelty = np.zeros(len(batch))
+        novelty[candidates] = behaviour_novelty(torch.stack(features, dim=1).numpy()[candidates])
+        return novelty
 
     def _filter_level(
         self, batch: TrajectoryBatch, layout: SetLayout, ratio: bool, horizon: int

@@ -111,6 +111,24 @@ def elbo_terms(
     return elbo_loss(log_prob, normal_w, tail_w, kl, beta)
 
 
+def clip_gradients_(grads: list[Tensor], clip_value: float, clip_norm: float) -> Tensor:
+    """Clamp every gradient element to [-clip_value, clip_value], then scale all to global norm <= clip_norm.
+
+    The arithmetic of ``clip_grad_value_`` followed by ``clip_grad_norm_`` (foreach, the same ops
+    in the same order, so the same bits), without their per-call grouping of the tensors by device
+    and dtype: at ~60,000 steps a run that Python work was ~5% of training. ``grads`` must share
+    one device and dtype (one level's parameters do). Returns the norm before scaling (a tensor:
+    no read-back here).
+    """
+    if not grads:
+        return torch.zeros(())
+    torch._foreach_clamp_min_(grads, -clip_value)
+    torch._foreach_clamp_max_(grads, clip_value)
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+    torch._foreach_mul_(grads, torch.clamp(clip_norm / (total + 1e-6), max=1.0))
+    return total
+
+
 def train_vae(
     hierarchy: SkillHierarchy,
     level: int,
@@ -167,8 +185,7 @@ def train_vae(
             terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower, weights, free_bits)
             optimizer.zero_grad(set_to_none=True)
             terms.total.backward()
-            torch.nn.utils.clip_grad_value_(params, clip_value, foreach=True)
-            norm = torch.nn.utils.clip_grad_norm_(params, clip_norm, foreach=True)
+            norm = clip_gradients_([p.grad for p in params if p.grad is not None], clip_value, clip_norm)
             # One read-back per step for everything the checks and the logs need.
             loss_value, reconstruction, kl, grad_norm = torch.stack(
                 (terms.total.detach(), terms.reconstruction.detach(), terms.kl.detach(), norm.double())
