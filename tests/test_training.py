@@ -763,3 +763,38 @@ def test_diversity_weight_adds_behaviour_novelty_to_the_level_selection(monkeypa
         tiny_model("CartPole-v1", diversity_weight=1.0)
     with pytest.raises(ValueError, match="diversity_weight must be >= 0"):
         TrainSettings(diversity_weight=-1.0)
+
+
+def test_adam_step_gives_torch_adams_bits_and_state():
+    """``AdamStep`` (lists gathered once, one add for the step counters) updates exactly as ``Adam.step``."""
+    from sb3_hlsl.training.vae import AdamStep
+
+    def run(fast: bool):
+        torch.manual_seed(0)
+        hierarchy = SkillHierarchy(4, 2, (1, 2))
+        optimizer = make_optimizer(hierarchy, 2, 5e-3)
+        params = optimizer.param_groups[0]["params"]
+        gen = torch.Generator().manual_seed(1)
+        stepper = AdamStep(optimizer)
+        for i in range(6):
+            for k, p in enumerate(params):
+                # step 3 leaves one parameter without a gradient: torch skips it, and so must AdamStep
+                p.grad = None if (i == 3 and k == 0) else torch.randn(p.shape, generator=gen)
+            stepper.step() if fast else optimizer.step()
+            if i == 4:  # a state_dict round trip mid-way (a resumed run) keeps working
+                buffer = io.BytesIO()
+                torch.save(optimizer.state_dict(), buffer)
+                buffer.seek(0)
+                optimizer.load_state_dict(torch.load(buffer, weights_only=True))
+                stepper = AdamStep(optimizer)
+        if fast:
+            assert stepper._fast and stepper._ready  # the fused fast path ran, not torch's fallback
+        return [p.detach().clone() for p in params], optimizer.state_dict()["state"]
+
+    (torch_params, torch_state), (fast_params, fast_state) = run(False), run(True)
+    assert all(torch.equal(a, b) for a, b in zip(torch_params, fast_params, strict=True))
+    assert torch_state.keys() == fast_state.keys()
+    for key in torch_state:
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(torch_state[key][name], fast_state[key][name]), (key, name)
+    assert float(torch_state[0]["step"]) == 5.0 and float(torch_state[1]["step"]) == 6.0  # the skipped one is behind

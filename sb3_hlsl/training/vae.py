@@ -60,6 +60,67 @@ def make_optimizer(hierarchy: SkillHierarchy, level: int, learning_rate: float) 
         return torch.optim.Adam(params, lr=learning_rate, foreach=True)
 
 
+class AdamStep:
+    """``optimizer.step()`` of a fused :class:`torch.optim.Adam`, with its per-step Python work done once.
+
+    torch's step re-gathers the parameter and state lists, groups them by device and dtype, and
+    adds 1 to every parameter's step counter in a loop of tiny ops: ~0.3 ms a step for the ~40
+    small tensors of a level, about 5% of a training run. Here the lists are gathered once per
+    training call, the step counters are 0-d views of one buffer (one add for all), and the same
+    fused kernel gets the same arguments, so the update is the same bits. The state stays in the
+    optimizer (``state_dict`` is unchanged). Anything unusual (no fused kernel, several groups or
+    devices, amsgrad, a parameter without a gradient) takes torch's own ``step``.
+    """
+
+    def __init__(self, optimizer: torch.optim.Optimizer) -> None:
+        self.optimizer = optimizer
+        self._ready = False
+        group = optimizer.param_groups[0]
+        self._fast = (
+            isinstance(optimizer, torch.optim.Adam)
+            and len(optimizer.param_groups) == 1
+            and bool(group.get("fused"))
+            and not group["amsgrad"]
+            and not group["maximize"]
+            and not group.get("capturable", False)
+            and not group.get("differentiable", False)
+            and not group.get("decoupled_weight_decay", False)
+            and not isinstance(group["lr"], Tensor)
+            and len({(p.device, p.dtype) for p in group["params"]}) == 1
+        )
+
+    def _gather(self) -> None:
+        """The state lists, once the state exists; the step counters become views of one buffer."""
+        group = self.optimizer.param_groups[0]
+        self.params: list[Tensor] = list(group["params"])
+        states = [self.optimizer.state[p] for p in self.params]
+        self.exp_avgs = [s["exp_avg"] for s in states]
+        self.exp_avg_sqs = [s["exp_avg_sq"] for s in states]
+        self.steps = torch.stack([s["step"] for s in states])  # (n_params,): all equal in practice
+        for i, state in enumerate(states):
+            state["step"] = self.steps[i]
+        self.step_views = [s["step"] for s in states]
+        self._ready = True
+
+    def step(self) -> None:
+        group = self.optimizer.param_groups[0]
+        grads = [p.grad for p in group["params"]]
+        if not self._fast or any(g is None for g in grads):
+            self.optimizer.step()  # torch skips parameters without a gradient (their counters stay behind)
+            return
+        if not self._ready:
+            if any(not self.optimizer.state[p] for p in group["params"]):
+                self.optimizer.step()  # torch creates the state at a parameter's first step
+                return
+            self._gather()
+        self.steps.add_(1)
+        torch._fused_adam_(
+            self.params, grads, self.exp_avgs, self.exp_avg_sqs, [], self.step_views,
+            amsgrad=False, lr=group["lr"], beta1=group["betas"][0], beta2=group["betas"][1],
+            weight_decay=group["weight_decay"], eps=group["eps"], maximize=False, grad_scale=None, found_inf=None,
+        )
+
+
 class TrainingRows(NamedTuple):
     """The rows of a minibatch that the ELBO reads (a ``TrajectoryBatch`` serves as well).
 
@@ -171,6 +232,7 @@ def train_vae(
     per_epoch = n_batches(n, batch_size)
     schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size, target=beta_target)
     params = [p for group in optimizer.param_groups for p in group["params"]]
+    adam = AdamStep(optimizer)
     stats = TrainStats()
     step = 0
     for _epoch in range(epochs):
@@ -195,7 +257,7 @@ def train_vae(
                     f"level-{level} loss became {loss_value} (gradient norm {grad_norm}) at step {step}; "
                     "the parameters were not updated"
                 )
-            optimizer.step()
+            adam.step()
             step += 1
             b = len(idx)
             stats.gradient_steps += 1
