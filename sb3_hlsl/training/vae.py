@@ -245,7 +245,8 @@ def train_vae(
             lower = None if features is None else features[idx]
             weights = (normal_all, tail_all) if level == 1 else (normal_all[idx], tail_all[idx])
             terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower, weights, free_bits)
-            optimizer.zero_grad(set_to_none=True)
+            for p in params:  # zero_grad(set_to_none=True) without its per-call profiling wrapper
+                p.grad = None
             terms.total.backward()
             norm = clip_gradients_([p.grad for p in params if p.grad is not None], clip_value, clip_norm)
             # One read-back per step for everything the checks and the logs need.
