@@ -455,18 +455,22 @@ class HLSLTrainer:
     def _novelty(self, batch: TrajectoryBatch, log_weights: np.ndarray) -> np.ndarray:
         """Behaviour rarity of each scored skill (0 where it has no weight anyway); see ``diversity_weight``.
 
-        Behaviour = travel to the last valid step and the speed there, read from the recorded
-        observations (not the env's final states, which a resumed run does not keep).
+        Behaviour = the travel over the first ``w`` steps and the speed at step ``w``, where ``w`` is
+        the shortest rollout among the candidates (the skills with weight): every candidate is
+        described over the same span, so a skill that falls (and ends with an odd speed) does not
+        look rare for falling. Read from the recorded observations, not the env's final states,
+        which a resumed run does not keep.
         """
         descriptor = self._diversity_descriptor()
-        last = (batch.lengths - 1).clamp(min=0)  # (N,)
-        rows = torch.arange(len(batch))
-        obs = batch.observations.double()  # (N, T, obs_dim)
-        features = [obs[rows, last, descriptor.position_dim] - obs[:, 0, descriptor.position_dim]]
-        if descriptor.velocity_dim is not None:
-            features.append(obs[rows, last, descriptor.velocity_dim])
         candidates = np.isfinite(log_weights)
         novelty = np.zeros(len(batch))
+        if candidates.sum() < 2:
+            return novelty
+        window = int(batch.lengths[torch.from_numpy(candidates)].min())
+        obs = batch.observations.double()  # (N, T, obs_dim)
+        features = [obs[:, window - 1, descriptor.position_dim] - obs[:, 0, descriptor.position_dim]]
+        if descriptor.velocity_dim is not None:
+            features.append(obs[:, window - 1, descriptor.velocity_dim])
         novelty[candidates] = behaviour_novelty(torch.stack(features, dim=1).numpy()[candidates])
         return novelty
 
