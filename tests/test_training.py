@@ -798,3 +798,71 @@ def test_adam_step_gives_torch_adams_bits_and_state():
         for name in ("step", "exp_avg", "exp_avg_sq"):
             assert torch.equal(torch_state[key][name], fast_state[key][name]), (key, name)
     assert float(torch_state[0]["step"]) == 5.0 and float(torch_state[1]["step"]) == 6.0  # the skipped one is behind
+
+
+GUARDED_SCHEDULE = [
+    {"level": 1, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 2, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 1, "iterations": 3, "annealed_iterations": 1, "bootstrap": 2, "initial_epochs": 1, "const_epochs": 1},
+]
+
+
+def test_composition_guard_measures_without_touching_the_run_and_is_inert_when_nothing_breaks():
+    runs = {}
+    for guard in (0.0, 0.5):
+        trainer = make_trainer(GUARDED_SCHEDULE, n_levels=2, composition_guard=guard)
+        records = [trainer.run_iteration() for _ in range(5)]
+        runs[guard] = (snapshot(trainer.hierarchy), [r.rolled_back for r in records], trainer)
+        guarded = [r.guard_success for r in records]
+        if guard == 0.0:
+            assert guarded == [None] * 5
+        else:
+            # only the bootstrapped primitive phase is watched; the measurement is a share of the grid
+            assert guarded[:2] == [None, None] and all(0.0 <= g <= 1.0 for g in guarded[2:])
+    assert_same = runs[0.0][0].keys() == runs[0.5][0].keys()
+    assert assert_same and all(torch.equal(runs[0.0][0][k], runs[0.5][0][k]) for k in runs[0.0][0])
+    assert runs[0.5][1] == [False] * 5
+    # measuring draws nothing from the run's streams and gives the same number twice
+    trainer = runs[0.5][2]
+    rng_state, gen_state = trainer.rng.bit_generator.state, trainer.generator.get_state()
+    assert trainer._guard_success() == trainer._guard_success()
+    assert trainer.rng.bit_generator.state == rng_state and torch.equal(trainer.generator.get_state(), gen_state)
+
+
+def test_composition_guard_undoes_an_iteration_that_breaks_level_2():
+    trainer = make_trainer(GUARDED_SCHEDULE, n_levels=2, composition_guard=0.5)
+    for _ in range(3):  # level 1, level 2, and the first bootstrapped primitive iteration
+        trainer.run_iteration()
+    state = trainer._phase
+    assert state is not None and state.guard_reference is not None
+    # Pretend level 2 was far better at the phase start than any model can be: the next iteration
+    # must count as breaking it, and be undone.
+    state.guard_reference = 3.0
+    before = snapshot(trainer.hierarchy)
+    optimizer_before = copy.deepcopy(state.optimizer.state_dict())
+    pending, epochs = state.pending, state.pending_epochs
+    steps_before = trainer.env_steps
+    with pytest.warns(UserWarning, match="dropped level 2's success .* the iteration was undone"):
+        record = trainer.run_iteration()
+    assert record.rolled_back and record.guard_success is not None
+    after = snapshot(trainer.hierarchy)
+    assert all(torch.equal(before[k], after[k]) for k in before)  # every level as before the iteration
+    restored = trainer._phase  # mid-phase: the last iteration is still to come
+    assert restored is state and restored.pending is pending and restored.pending_epochs == epochs
+    assert trainer.env_steps > steps_before  # the undone iteration's samples (and the guard's) still count
+    # the optimiser went back too: its moments and step counters are those of before the iteration
+    now = restored.optimizer.state_dict()["state"]
+    assert now.keys() == optimizer_before["state"].keys() and now
+    for key, moments in optimizer_before["state"].items():
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(now[key][name], moments[name])
+    # a checkpoint keeps the phase's reference (a resumed run guards against the same number)
+    resumed = make_trainer(GUARDED_SCHEDULE, n_levels=2, composition_guard=0.5)
+    resumed.hierarchy.load_state_dict(trainer.hierarchy.state_dict())
+    resumed.load_state_dict(trainer.state_dict())
+    assert resumed._phase is not None and resumed._phase.guard_reference == 3.0
+    with pytest.warns(UserWarning, match="the iteration was undone"):
+        record = trainer.run_iteration()  # the phase goes on from the restored model
+    assert record.rolled_back and trainer.done  # (the impossible reference undoes this one too)
+    with pytest.raises(ValueError, match="composition_guard must be in"):
+        TrainSettings(composition_guard=1.5)

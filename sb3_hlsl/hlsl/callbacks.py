@@ -34,6 +34,7 @@ def iteration_line(record: IterationRecord) -> str:
         f"loss {record.train.loss:9.3f} kl {record.train.kl:7.3f} beta {record.train.beta:.3f} | "
         f"median length {m.median_length:6.1f}/{m.horizon} success {m.success_rate:5.1%} | "
         f"env steps {record.env_steps} | {record.sampling_seconds + record.training_seconds:6.1f}s"
+        + (" | undone by the composition guard" if record.rolled_back else "")
     )
 
 
@@ -161,6 +162,9 @@ class SB3Hooks(TrainerHooks):
         for key, value in record.metrics.to_dict().items():
             if key != "level":
                 logger.record(f"metrics/level_{level}/{key}", value)
+        if record.guard_success is not None:
+            logger.record("guard/level_2_success", record.guard_success)
+            logger.record("guard/rolled_back", float(record.rolled_back))
         if record.phase_done and self.measure_repertoire:
             self._log_repertoire(level)
         logger.record("time/sampling_seconds", record.sampling_seconds)

@@ -69,6 +69,12 @@ class TrainSettings:
         rare behaviours keep getting data; 1 makes the selection about uniform over behaviours.
         Needs an env that declares a position (CartPole-mod does); elsewhere it is an error.
         0: the reference (docs/deviations.md).
+    :param composition_guard: in the primitive retrainings (level-1 phases bootstrapped on a higher
+        level), undo an iteration whose new primitives leave level 2 less than this share of its
+        success at the phase start (level 2's grid, argmax from fixed reset states). A primitive
+        retraining can break what level 2 composes while every 7-step primitive still succeeds
+        (seen in 2 of 12 option runs, after which levels 2 and 3 never recovered). The undone
+        iteration's data are trained on again. 0: off, the reference (docs/deviations.md).
     """
 
     grid_points_per_dim: int = 20
@@ -101,6 +107,7 @@ class TrainSettings:
     beta_target: float = 1.0
     warm_start_share: float = 0.0
     diversity_weight: float = 0.0
+    composition_guard: float = 0.0
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -117,7 +124,8 @@ class TrainSettings:
         for name in ("learning_rate", "grad_clip_value", "grad_clip_norm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio", "warm_start_share"):
+        for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio", "warm_start_share",
+                     "composition_guard"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
         if not self.free_bits >= 0.0:

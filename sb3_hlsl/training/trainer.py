@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +48,9 @@ from sb3_hlsl.training.schedule import Phase
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.training.vae import TrainStats, make_optimizer, train_vae
 
+#: reset seed of the composition guard's env copies (the same starts for every measurement)
+_GUARD_SEED = 12345
+
 
 @dataclass
 class IterationRecord:
@@ -70,6 +74,10 @@ class IterationRecord:
     training_seconds: float
     phase_done: bool
     schedule_done: bool
+    #: the composition guard's level-2 success after this iteration (None: the guard did not measure)
+    guard_success: float | None = None
+    #: the guard undid this iteration (its primitives broke level 2; see ``TrainSettings.composition_guard``)
+    rolled_back: bool = False
 
     def scalars(self) -> dict[str, float]:
         out = {
@@ -113,6 +121,7 @@ class _PhaseState:
     pending: TrajectoryBatch | None = None  # level 1: the data of the next training call
     pending_epochs: int = 0
     beta_mode: BetaMode = "logistic"
+    guard_reference: float | None = None  # level-2 success of the phase-start model (composition guard)
 
 
 class HLSLTrainer:
@@ -151,6 +160,7 @@ class HLSLTrainer:
         self._reset_batch: TrajectoryBatch | None = None  # from-reset grid rollouts of the current model
         self._envs: dict[int, BatchEnv] = {}
         self._descriptor: EnvDescriptor | None = None
+        self._guard_env: BatchEnv | None = None
         if self.settings.diversity_weight > 0 and env is not None:
             self._diversity_descriptor()  # fail now, not after the first level's training
 
@@ -178,6 +188,9 @@ class HLSLTrainer:
         for batch_env in self._envs.values():
             batch_env.close()
         self._envs.clear()
+        if self._guard_env is not None:
+            self._guard_env.close()
+        self._guard_env = None
         self._descriptor = None
         self.env_template = env
 
@@ -238,6 +251,8 @@ class HLSLTrainer:
             old_model=old,
         )
         self._reset_batch = None
+        if self._guards(phase):
+            self._phase.guard_reference = self._guard_success()
 
     def _frozen_copy(self) -> SkillHierarchy:
         old = copy.deepcopy(self.hierarchy)
@@ -247,6 +262,26 @@ class HLSLTrainer:
         return old
 
     def _primitive_iteration(self, phase: Phase, hooks: TrainerHooks) -> IterationRecord:
+        state = self._phase
+        assert state is not None
+        guard = self._guards(phase)
+        snapshot = self._primitive_snapshot(state) if guard else None
+        record = self._primitive_work(phase, hooks)
+        if guard:
+            assert snapshot is not None and state.guard_reference is not None
+            record.guard_success = self._guard_success(hooks)
+            if record.guard_success < self.settings.composition_guard * state.guard_reference:
+                self._restore_primitive(state, snapshot)
+                record.rolled_back = True
+                warnings.warn(
+                    f"phase {self.phase_index} (level 1), iteration {self.iteration}: the retrained primitives "
+                    f"dropped level 2's success from {state.guard_reference:.0%} to {record.guard_success:.0%}; "
+                    "the iteration was undone (TrainSettings.composition_guard)",
+                    stacklevel=2,
+                )
+        return record
+
+    def _primitive_work(self, phase: Phase, hooks: TrainerHooks) -> IterationRecord:
         state = self._phase
         assert state is not None
         s = self.settings
@@ -342,6 +377,47 @@ class HLSLTrainer:
         t_sample += time.perf_counter() - t2
         return self._record(
             phase, len(skills), beta_mode, epochs, stats, kept, metrics, mu, logvar, lengths, t_sample, t_train
+        )
+
+    # ------------------------------------------------------------------ composition guard
+    def _guards(self, phase: Phase) -> bool:
+        """The guard watches the primitive retrainings, once level 2 exists (docs/deviations.md, section 5)."""
+        return self.settings.composition_guard > 0 and phase.level == 1 and phase.bootstrap is not None
+
+    def _guard_success(self, hooks: TrainerHooks | None = None) -> float:
+        """Level-2 success of the current model: the grid's argmax rollouts from fixed reset states.
+
+        Its own env copies and generator, reset to the same seed every time, so the guard measures
+        every model on the same starts and draws nothing from the run's random streams: a run in
+        which the guard never undoes an iteration trains exactly as without it.
+        """
+        if self._guard_env is None:
+            if self.env_template is None:
+                raise ValueError("the trainer has no env to sample from: give the model an env (set_env)")
+            self._guard_env = make_batch_env(self.env_template, len(self.grid), time_limit=False)
+        self._guard_env.seed(_GUARD_SEED)
+        generator = torch.Generator().manual_seed(_GUARD_SEED)
+        batch, _ = rollout(self.hierarchy, 2, self.grid, self._guard_env, generator=generator)
+        if hooks is not None:
+            self._count_env_steps(batch.n_steps, hooks)
+        return float((batch.lengths >= self.hierarchy.horizon(2)).double().mean())
+
+    def _primitive_snapshot(self, state: _PhaseState) -> dict[str, Any]:
+        """What an undone level-1 iteration restores: the weights, the optimiser and the pending data."""
+        return {
+            "weights": {k: v.detach().clone() for k, v in self.hierarchy.level_module(1).state_dict().items()},
+            "optimizer": copy.deepcopy(state.optimizer.state_dict()),
+            "pending": state.pending,
+            "pending_epochs": state.pending_epochs,
+            "beta_mode": state.beta_mode,
+        }
+
+    def _restore_primitive(self, state: _PhaseState, snapshot: dict[str, Any]) -> None:
+        """Undo a level-1 iteration: the next one trains again on the same data (new shuffles and draws)."""
+        self.hierarchy.level_module(1).load_state_dict(snapshot["weights"])
+        state.optimizer.load_state_dict(snapshot["optimizer"])
+        state.pending, state.pending_epochs, state.beta_mode = (
+            snapshot["pending"], snapshot["pending_epochs"], snapshot["beta_mode"]
         )
 
     # ------------------------------------------------------------------ pieces
@@ -583,6 +659,7 @@ class HLSLTrainer:
                 "pending": None if phase.pending is None else phase.pending.to_dict(),
                 "pending_epochs": phase.pending_epochs,
                 "beta_mode": phase.beta_mode,
+                "guard_reference": phase.guard_reference,
             }
         return out
 
@@ -622,6 +699,7 @@ class HLSLTrainer:
                 pending=None if saved["pending"] is None else TrajectoryBatch.from_dict(saved["pending"]),
                 pending_epochs=int(saved["pending_epochs"]),
                 beta_mode=as_beta_mode(saved["beta_mode"]),
+                guard_reference=saved.get("guard_reference"),  # absent in checkpoints from before the guard
             )
 
 
