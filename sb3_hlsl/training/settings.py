@@ -73,8 +73,9 @@ class TrainSettings:
         level), undo an iteration whose new primitives leave level 2 less than this share of its
         success at the phase start (level 2's grid, argmax from fixed reset states). A primitive
         retraining can break what level 2 composes while every 7-step primitive still succeeds
-        (seen in 2 of 12 option runs, after which levels 2 and 3 never recovered). The undone
-        iteration's data are trained on again. 0: off, the reference (docs/deviations.md).
+        (phase 10 of 2 of 4 default runs, healed by the next level-2 phase; and 2 option runs,
+        never healed: docs/benchmarks.md). The undone iteration's data are trained on again.
+        0: off, the reference (docs/deviations.md).
     """
 
     grid_points_per_dim: int = 20
