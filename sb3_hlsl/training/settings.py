@@ -64,9 +64,10 @@ class TrainSettings:
         over, which is what chaining skills through ``SkillWrapper`` asks of them
         (docs/deviations.md). The data size is unchanged. 0: the reference (from reset only).
     :param diversity_weight: at levels >= 2, the skill selection's log weights also get
-        ``diversity_weight * novelty``, the rarity of each skill's behaviour (its travel and final
-        speed) among the scored skills (:func:`~sb3_hlsl.sampling.selection.behaviour_novelty`), so
-        rare behaviours keep getting data; 1 makes the selection about uniform over behaviours.
+        ``diversity_weight * novelty``, the rarity of each skill's behaviour (its travel and speed
+        over the shortest candidate's span) among the scored skills
+        (:func:`~sb3_hlsl.sampling.selection.behaviour_novelty`), so rare behaviours keep getting
+        data; 1 makes the selection about uniform over behaviours.
         Needs an env that declares a position (CartPole-mod does); elsewhere it is an error.
         0: the reference (docs/deviations.md).
     :param composition_guard: in the primitive retrainings (level-1 phases bootstrapped on a higher

@@ -42,7 +42,7 @@ from sb3_hlsl.sampling.primitive import (
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import behaviour_novelty, latent_grid, residual_resample, selection_log_weights
 from sb3_hlsl.training.beta import BetaMode, as_beta_mode
-from sb3_hlsl.training.diagnostics import SkillMetrics, grid_posteriors, skill_metrics
+from sb3_hlsl.training.diagnostics import SkillMetrics, grid_posteriors, metrics_from_batch, skill_metrics
 from sb3_hlsl.training.loss import kl_standard_normal
 from sb3_hlsl.training.schedule import Phase
 from sb3_hlsl.training.settings import TrainSettings
@@ -392,15 +392,13 @@ class HLSLTrainer:
         which the guard never undoes an iteration trains exactly as without it.
         """
         if self._guard_env is None:
-            if self.env_template is None:
-                raise ValueError("the trainer has no env to sample from: give the model an env (set_env)")
-            self._guard_env = make_batch_env(self.env_template, len(self.grid), time_limit=False)
+            self._guard_env = make_batch_env(self._template(), len(self.grid), time_limit=False)
         self._guard_env.seed(_GUARD_SEED)
         generator = torch.Generator().manual_seed(_GUARD_SEED)
         batch, _ = rollout(self.hierarchy, 2, self.grid, self._guard_env, generator=generator)
         if hooks is not None:
             self._count_env_steps(batch.n_steps, hooks)
-        return float((batch.lengths >= self.hierarchy.horizon(2)).double().mean())
+        return metrics_from_batch(batch, 2, self.hierarchy.horizon(2), None).success_rate
 
     def _primitive_snapshot(self, state: _PhaseState) -> dict[str, Any]:
         """What an undone level-1 iteration restores: the weights, the optimiser and the pending data."""
@@ -421,13 +419,16 @@ class HLSLTrainer:
         )
 
     # ------------------------------------------------------------------ pieces
+    def _template(self) -> gym.Env | str:
+        if self.env_template is None:
+            raise ValueError("the trainer has no env to sample from: give the model an env (set_env)")
+        return self.env_template
+
     def _env(self, n: int) -> BatchEnv:
         """A batch of ``n`` env copies, re-seeded from the run's generator (so runs are reproducible)."""
         env = self._envs.get(n)
         if env is None:
-            if self.env_template is None:
-                raise ValueError("the trainer has no env to sample from: give the model an env (set_env)")
-            env = make_batch_env(self.env_template, n, time_limit=False)
+            env = make_batch_env(self._template(), n, time_limit=False)
             self._envs[n] = env
         env.seed(int(self.rng.integers(2**31)))
         return env
@@ -513,9 +514,7 @@ class HLSLTrainer:
     def _diversity_descriptor(self) -> EnvDescriptor:
         """The env's descriptor, for the behaviour features (a one-copy probe, built once per env)."""
         if self._descriptor is None:
-            if self.env_template is None:
-                raise ValueError("the trainer has no env to sample from: give the model an env (set_env)")
-            probe = make_batch_env(self.env_template, 1, time_limit=False)
+            probe = make_batch_env(self._template(), 1, time_limit=False)
             try:
                 self._descriptor = env_descriptor(probe)
             finally:
