@@ -1,0 +1,75 @@
+"""benchmarks/compare_quality.py: the permutation tests that decide whether a code change moved skill quality."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "compare_quality.py"
+_spec = importlib.util.spec_from_file_location("compare_quality", _PATH)
+assert _spec is not None and _spec.loader is not None
+cq = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(cq)
+
+
+def test_holm_matches_a_worked_example() -> None:
+    # sorted 0.01, 0.03, 0.04 -> 3 x 0.01, max(0.03, 2 x 0.03), max(0.06, 1 x 0.04)
+    assert cq.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert cq.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+
+
+def test_fully_separated_groups_get_the_exact_smallest_location_p() -> None:
+    old, new = np.arange(5.0), np.arange(5.0) + 100
+    result = cq.permutation_tests(old, new, np.random.default_rng(0))
+    # only the real split and its mirror are as extreme: 2 of C(10, 5)
+    assert result["p_location"] == pytest.approx(2 / math.comb(10, 5))
+    assert result["outside"] == 5
+    # all five new values lie outside the old range whenever the old ones are 5 consecutive ranks: 6 splits
+    assert result["p_outside"] == pytest.approx(6 / math.comb(10, 5))
+
+
+def test_same_values_are_no_evidence_of_change() -> None:
+    values = np.array([1.0, 2.0, 3.0, 5.0, 8.0])
+    result = cq.permutation_tests(values, values.copy(), np.random.default_rng(0))
+    assert result["p_location"] == 1.0
+    assert result["p_spread"] == 1.0
+    assert result["outside"] == 0 and result["p_outside"] == 1.0
+
+
+def test_a_wider_spread_around_the_same_median_is_seen_by_the_spread_test_only() -> None:
+    old = np.array([9.8, 9.9, 10.0, 10.1, 10.2, 9.85, 10.15, 9.95])
+    new = np.array([1.0, 5.0, 10.0, 15.0, 19.0, 3.0, 17.0, 10.05])
+    result = cq.permutation_tests(old, new, np.random.default_rng(0))
+    assert result["p_spread"] < 0.01
+    assert result["p_location"] > 0.5
+
+
+def test_random_splits_beyond_the_exhaustive_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(cq, "EXHAUSTIVE_LIMIT", 10)
+    monkeypatch.setattr(cq, "RANDOM_SPLITS", 5000)
+    masks = cq._splits(10, 5, np.random.default_rng(0))
+    assert masks.shape == (5000, 10) and (masks.sum(axis=1) == 5).all()
+    result = cq.permutation_tests(np.arange(5.0), np.arange(5.0) + 100, np.random.default_rng(0))
+    assert result["p_location"] < 0.03
+
+
+def _write(path: Path, seed: int, l2: float, l3: float, old_format: bool) -> str:
+    metrics = {str(level): {"success_rate": s, "median_length": 70.0 * (1 + 6 * (level == 3)), "travel_range": 10 * s}
+               for level, s in ((2, l2), (3, l3))}
+    data = {"phases": [{"metrics": metrics}]} if old_format else {"seed": seed, "metrics": metrics}
+    path.write_text(json.dumps(data))
+    return str(path)
+
+
+def test_compare_reads_both_json_formats_and_names_the_rejected_metrics(tmp_path: Path) -> None:
+    old = [_write(tmp_path / f"old_seed{s}.json", s, 0.9 + 0.01 * s, 0.9, True) for s in range(6)]
+    new = [_write(tmp_path / f"new_seed{s}.json", s, 0.9 + 0.01 * s, 0.1 + 0.01 * s, False) for s in range(6)]
+    result = cq.compare(old, new)
+    assert result["old_seeds"] == result["new_seeds"] == list(range(6))
+    assert result["rejected"] == ["L3 success", "L3 travel range"]
+    assert "L3 success" in cq.markdown(result)
