@@ -5,8 +5,9 @@ Usage::
     python benchmarks/compare_quality.py --old benchmarks/results/quality_10seeds/old_seed*.json \\
         --new benchmarks/results/quality_10seeds/new_seed*.json --markdown
 
-Each input is a ``bench_train.py`` JSON (either the current format, with a top-level
-``metrics``, or the format of 26cfca9, with the metrics on the last phase row). Per metric of
+Each input is a ``bench_train.py`` JSON (the current format or 26cfca9's) or a run directory's
+``metrics.json`` (``sb3-hlsl train``, ``train_seeds``), so two option sweeps compare as well:
+``--old sweep_a/seed_*/metrics.json --new sweep_b/seed_*/metrics.json``. Per metric of
 the training-speed issue (success, median length and travel range of levels 2 and 3, on the
 400-skill grid from reset) it runs three two-sided exact permutation tests of the seed labels
 (exhaustive up to 500,000 splits, else 200,000 random ones):
@@ -48,14 +49,27 @@ RANDOM_SPLITS = 200_000
 
 
 def load_metrics(path: str) -> tuple[int, dict[str, dict[str, float]]]:
-    """(seed, {level: metrics}) of one bench_train JSON, whichever version wrote it."""
-    data = json.loads(Path(path).read_text())
-    metrics = data.get("metrics") or data["phases"][-1]["metrics"]
-    seed = data.get("seed")
+    """(training seed, {level: metrics}) of one result file, whichever tool wrote it.
+
+    ``bench_train.py`` JSONs (the current format with a top-level ``metrics``, or 26cfca9's with
+    the metrics on the last phase row), or a run directory's ``metrics.json`` from ``sb3-hlsl
+    train`` / ``train_seeds`` (``level_2``, ``level_3``; its ``seed`` is the evaluation's, so the
+    training seed comes from the ``run.json`` beside it).
+    """
+    file = Path(path)
+    data = json.loads(file.read_text())
+    if "level_2" in data:
+        metrics = {key.removeprefix("level_"): value for key, value in data.items() if key.startswith("level_")}
+        run = file.parent / "run.json"
+        seed = json.loads(run.read_text()).get("seed") if run.exists() else None
+        name = file.parent.name
+    else:
+        metrics = data.get("metrics") or data["phases"][-1]["metrics"]
+        seed, name = data.get("seed"), file.name
     if seed is None:
-        match = re.search(r"seed_?(\d+)", Path(path).name)
+        match = re.search(r"seed_?(\d+)", name)
         if match is None:
-            raise ValueError(f"{path}: no 'seed' field and no seed in the file name")
+            raise ValueError(f"{path}: cannot tell the training seed (no 'seed' field, run.json or seed_N in the name)")
         seed = int(match.group(1))
     return int(seed), metrics
 
@@ -133,9 +147,18 @@ def holm(p_values: list[float]) -> list[float]:
     return adjusted.tolist()
 
 
+def _by_seed(files: list[str]) -> dict[int, dict[str, dict[str, float]]]:
+    out: dict[int, dict[str, dict[str, float]]] = {}
+    for f in files:
+        seed, metrics = load_metrics(f)
+        if seed in out:
+            raise ValueError(f"seed {seed} appears twice on one side ({f}); give each seed's result once")
+        out[seed] = metrics
+    return out
+
+
 def compare(old_files: list[str], new_files: list[str], seed: int = 0) -> dict:
-    old = dict(load_metrics(f) for f in old_files)
-    new = dict(load_metrics(f) for f in new_files)
+    old, new = _by_seed(old_files), _by_seed(new_files)
     rng = np.random.default_rng(seed)
     rows = []
     for name, level, key in METRICS:
@@ -177,8 +200,8 @@ def markdown(result: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--old", nargs="+", required=True, help="bench_train JSONs of the old code path")
-    parser.add_argument("--new", nargs="+", required=True, help="bench_train JSONs of the new code path")
+    parser.add_argument("--old", nargs="+", required=True, help="result files of the baseline, one per seed")
+    parser.add_argument("--new", nargs="+", required=True, help="result files of the candidate, one per seed")
     parser.add_argument("--json", type=str, default=None, help="write the full result here")
     parser.add_argument("--markdown", action="store_true", help="print a markdown table")
     args = parser.parse_args()

@@ -73,3 +73,19 @@ def test_compare_reads_both_json_formats_and_names_the_rejected_metrics(tmp_path
     assert result["old_seeds"] == result["new_seeds"] == list(range(6))
     assert result["rejected"] == ["L3 success", "L3 travel range"]
     assert "L3 success" in cq.markdown(result)
+
+
+def test_run_directory_metrics_take_the_training_seed_from_run_json(tmp_path: Path) -> None:
+    run = tmp_path / "sweep" / "anything"
+    run.mkdir(parents=True)
+    (run / "run.json").write_text(json.dumps({"seed": 7}))
+    level = {"success_rate": 0.5, "median_length": 70.0, "travel_range": 3.0}
+    (run / "metrics.json").write_text(json.dumps({"seed": 0, "level_1": level, "level_2": level, "level_3": level}))
+    seed, metrics = cq.load_metrics(str(run / "metrics.json"))
+    assert seed == 7 and metrics["3"]["travel_range"] == 3.0
+
+
+def test_a_seed_given_twice_is_a_clear_error(tmp_path: Path) -> None:
+    files = [_write(tmp_path / f"copy{i}_seed3.json", 3, 0.9, 0.9, False) for i in range(2)]
+    with pytest.raises(ValueError, match="seed 3 appears twice"):
+        cq.compare(files, files[:1])
