@@ -89,3 +89,27 @@ def test_a_seed_given_twice_is_a_clear_error(tmp_path: Path) -> None:
     files = [_write(tmp_path / f"copy{i}_seed3.json", 3, 0.9, 0.9, False) for i in range(2)]
     with pytest.raises(ValueError, match="seed 3 appears twice"):
         cq.compare(files, files[:1])
+
+
+def _load(name: str):  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location(name, _PATH.parent / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_composition_drops_rank_sum_is_exact_and_one_sided() -> None:
+    drops = _load("composition_drops")
+    old, new = np.array([0.24, 0.26, 0.01, 0.08]), np.array([0.90, 0.32, 0.27, 0.55])
+    one_sided, two_sided = drops.rank_sum_p(old, new)
+    assert one_sided == pytest.approx(1 / math.comb(8, 4))
+    assert two_sided == pytest.approx(2 / math.comb(8, 4))
+    reverse, _ = drops.rank_sum_p(new, old)
+    assert reverse == 1.0  # the other direction is not evidence of a larger drop
+
+
+def test_composition_drops_needs_phase_checkpoints(tmp_path: Path) -> None:
+    drops = _load("composition_drops")
+    with pytest.raises(FileNotFoundError, match=r"no checkpoints/phase_XX_levelL\.zip"):
+        drops.run_drops(str(tmp_path), None)
