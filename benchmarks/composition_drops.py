@@ -39,6 +39,7 @@ from sb3_hlsl import HLSL
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.training.diagnostics import metrics_from_batch
 
 
 def level2_success(path: str, grid: torch.Tensor) -> float:
@@ -46,7 +47,7 @@ def level2_success(path: str, grid: torch.Tensor) -> float:
     env = make_batch_env("CartPole-mod", len(grid), time_limit=False)
     env.seed(12345)
     batch, _ = rollout(hierarchy, 2, grid, env, generator=torch.Generator().manual_seed(12345))
-    return float((batch.lengths >= hierarchy.horizon(2)).double().mean())
+    return metrics_from_batch(batch, 2, hierarchy.horizon(2), None).success_rate  # as the guard measures it
 
 
 def run_drops(run: str, grid: torch.Tensor) -> dict:
