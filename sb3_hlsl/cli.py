@@ -268,12 +268,15 @@ def _check_level(model: Any, level: int, model_path: pathlib.Path) -> None:
 
 
 def _print_report(report: Any) -> None:
-    from sb3_hlsl.evaluation.report import metrics_table, repertoire_table
+    from sb3_hlsl.evaluation.report import expressivity_table, metrics_table, repertoire_table
 
     print(metrics_table(report.metrics))
     repertoire = repertoire_table(report.metrics)
     if repertoire:
         print(f"\nskill repertoire:\n{repertoire}")
+    expressivity = expressivity_table(report.metrics)
+    if expressivity:
+        print(f"\nskill expressivity (planner return as a share of the primitive planner's):\n{expressivity}")
     for note in report.notes:
         print(f"note: {note}", file=sys.stderr)
     print(f"report: {report.markdown_path}  (metrics: {report.metrics_path})")

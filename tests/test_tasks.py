@@ -202,8 +202,8 @@ def test_lqr_controller_holds_the_goal_and_balancing_alone_scores_little() -> No
 
 # ---------------------------------------------------------------------------------------------- errors
 def test_bad_parameters() -> None:
-    with pytest.raises(ValueError, match="target_x must be a finite positive number"):
-        TravelTask(CartPoleModEnv(), target_x=-1.0)
+    with pytest.raises(ValueError, match="target_x must be non-zero"):
+        TravelTask(CartPoleModEnv(), target_x=0.0)
     with pytest.raises(ValueError, match="tolerance must be a finite positive number"):
         TargetSpeedTask(CartPoleModEnv(), tolerance=0.0)
     with pytest.raises(ValueError, match="target_speed must be a finite number"):

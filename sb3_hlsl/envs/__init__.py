@@ -7,7 +7,7 @@ Importing this module registers the Gymnasium ids (guarded, so re-imports do not
   |x| <= 100, 2400-step limit, zoomed-out rendering for the wide track.
 
 and the downstream tasks of :mod:`sb3_hlsl.envs.tasks` (``"CartPole-mod-travel"``,
-``"CartPole-mod-speed"``, ``"CartPole-mod-hold"``).
+``"CartPole-mod-speed"``, ``"CartPole-mod-hold"``, ``"CartPole-mod-hold-sparse"``).
 
 ``gym.make("sb3_hlsl:CartPole-mod")`` works in a fresh process: the ``module:`` prefix imports
 ``sb3_hlsl``, which imports this module.
@@ -78,6 +78,7 @@ _TASK_ENTRY_POINTS = {
     "CartPole-mod-travel": "sb3_hlsl.envs.tasks:make_travel_env",
     "CartPole-mod-speed": "sb3_hlsl.envs.tasks:make_speed_env",
     "CartPole-mod-hold": "sb3_hlsl.envs.tasks:make_hold_env",
+    "CartPole-mod-hold-sparse": "sb3_hlsl.envs.tasks:make_sparse_hold_env",
 }
 for _task_id, _task_entry_point in _TASK_ENTRY_POINTS.items():
     if _task_id not in gym.registry:

@@ -16,7 +16,7 @@ import numpy as np
 
 from sb3_hlsl.envs.cartpole_mod import cartpole_update
 
-__all__ = ["LQRController", "cartpole_lqr_gain"]
+__all__ = ["LQRController", "cartpole_lqr", "cartpole_lqr_gain"]
 
 
 def _linearise(step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -35,12 +35,16 @@ def _linearise(step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     return a, b
 
 
-def cartpole_lqr_gain(
+def cartpole_lqr(
     state_cost: tuple[float, float, float, float] = (1.0, 1.0, 10.0, 1.0),
     force_cost: float = 0.01,
     iterations: int = 5000,
-) -> np.ndarray:
-    """The (4,) LQR gain K of the force ``u = -K (s - s*)``, from the discrete Riccati recursion.
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(K (4,), P (4, 4))``: the LQR gain of ``u = -K (s - s*)`` and the cost-to-go ``e' P e``.
+
+    From the discrete Riccati recursion. ``P`` is what the skill planner's hold task uses as a
+    cost-to-go (:func:`sb3_hlsl.planning.hold_task`): the cost an optimal linear controller would
+    still pay from the error ``e``.
 
     :param state_cost: diagonal of Q over (x, x_dot, theta, theta_dot): the pole angle weighs most.
     :param force_cost: R, the cost of force (N^-2).
@@ -53,7 +57,16 @@ def cartpole_lqr_gain(
     for _ in range(iterations):
         gain = np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
         p = q + a.T @ p @ (a - b @ gain)
-    return gain.reshape(4)
+    return gain.reshape(4), p
+
+
+def cartpole_lqr_gain(
+    state_cost: tuple[float, float, float, float] = (1.0, 1.0, 10.0, 1.0),
+    force_cost: float = 0.01,
+    iterations: int = 5000,
+) -> np.ndarray:
+    """The (4,) LQR gain K of the force ``u = -K (s - s*)`` (see :func:`cartpole_lqr`)."""
+    return cartpole_lqr(state_cost, force_cost, iterations)[0]
 
 
 class LQRController:

@@ -9,6 +9,8 @@ the pole still falls (``terminated``) past 45 degrees. Definitions (fixed; see d
 ``CartPole-mod-travel`` (:class:`TravelTask`, sparse)
     Reward +1 on the first step with ``x >= 10`` m (the cart starts within 0.05 m of 0) while the
     pole is still up; that step ends the episode (``terminated=True``, ``info["is_success"]=True``).
+    A negative ``target_x`` (``gym.make("CartPole-mod-travel", target_x=-10.0)``) asks for
+    ``x <= target_x`` instead: the same task to the left.
     Every other step gives 0. The episode also ends when the pole falls (failure) or after 1000
     steps (20 s, ``truncated``; failure). The cart must average >= 0.5 m/s, which needs a sustained
     lean-and-push while balancing; random primitive actions drop the pole in ~20-30 steps and never
@@ -29,6 +31,10 @@ the pole still falls (``terminated``) past 45 degrees. Definitions (fixed; see d
     0.011 per step (11 per episode); the hand-written controller of
     :mod:`sb3_hlsl.envs.controllers` scores about 905, the ceiling.
 
+``CartPole-mod-hold-sparse`` (:class:`PositionHoldTask` with ``sparse=True``)
+    The same goal with reward only inside the band: +1 per upright step with ``|x - 3| <= 0.5``,
+    0 everywhere else. Nothing pays on the way there, so the agent must find the band first.
+
 ``info["is_success"]`` is in every step's info (False until success), so SB3's ``Monitor`` /
 ``evaluate_policy`` and the success-rate logger read it at the episode's last step whichever wrapper
 ended the episode. Both tasks read ``x`` and ``x_dot`` from the observation, so they also work on
@@ -48,19 +54,24 @@ from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
 
 __all__ = [
     "HOLD_TASK_ID",
+    "SPARSE_HOLD_TASK_ID",
     "SPEED_TASK_ID",
     "TRAVEL_TASK_ID",
     "PositionHoldTask",
     "TargetSpeedTask",
     "TravelTask",
+    "hold_reward",
     "make_hold_env",
+    "make_sparse_hold_env",
     "make_speed_env",
     "make_travel_env",
+    "travel_reached",
 ]
 
 TRAVEL_TASK_ID = "CartPole-mod-travel"
 SPEED_TASK_ID = "CartPole-mod-speed"
 HOLD_TASK_ID = "CartPole-mod-hold"
+SPARSE_HOLD_TASK_ID = "CartPole-mod-hold-sparse"
 #: every task keeps CartPole-mod's 1000-step episode
 TASK_EPISODE_STEPS = 1000
 
@@ -77,6 +88,33 @@ def _check_cartpole_obs(env: gym.Env, task: str) -> None:
         raise ValueError(f"{task} needs a CartPole-mod observation (x, x_dot, theta, theta_dot), got {space}")
 
 
+def travel_reached(obs: np.ndarray, target_x: float) -> np.ndarray:
+    """Whether the cart is at or past ``target_x`` (on the side its sign names): (..., 4) -> (...,) bool.
+
+    The one definition of the travel goal: :class:`TravelTask` and the planner's travel task
+    (:mod:`sb3_hlsl.planning`) both call it, so planning and scoring cannot disagree.
+    """
+    x = np.asarray(obs)[..., 0]
+    return x >= target_x if target_x > 0 else x <= target_x
+
+
+def hold_reward(
+    obs: np.ndarray, target_x: float, width: float, band: float, upright: float, sparse: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Position-hold reward and in-band flag of steps that did not end in a fall: (..., 4) -> two (...,).
+
+    Shaped: ``exp(-0.5 ((x - x*) / width)^2)`` while ``|theta| <= upright``; sparse: 1 inside the
+    band (``|x - x*| <= band``, upright), else 0. The one definition, shared by
+    :class:`PositionHoldTask` and the planner's hold task.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    offset = o[..., 0] - target_x
+    up = np.abs(o[..., 2]) <= upright
+    in_band = up & (np.abs(offset) <= band)
+    reward = in_band.astype(np.float64) if sparse else np.where(up, np.exp(-0.5 * (offset / width) ** 2), 0.0)
+    return reward, in_band
+
+
 class TravelTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Sparse travel: +1 and success on reaching ``x >= target_x`` with the pole up; 0 otherwise.
 
@@ -86,14 +124,16 @@ class TravelTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
     discounted return also rewards getting there sooner.
 
     :param env: a CartPole-mod env (possibly wrapped).
-    :param target_x: goal position in metres (10).
+    :param target_x: goal position in metres (10); a negative one is a goal to the left (x <= target_x).
     """
 
     def __init__(self, env: gym.Env, target_x: float = 10.0) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, target_x=target_x)
         gym.Wrapper.__init__(self, env)
         _check_cartpole_obs(env, "TravelTask")
-        self.target_x = _check_positive("target_x", target_x)
+        self.target_x = _check_finite("target_x", target_x)
+        if self.target_x == 0.0:
+            raise ValueError("target_x must be non-zero (the cart starts at 0): +10.0 goes right, -10.0 left")
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
@@ -102,7 +142,7 @@ class TravelTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, _, terminated, truncated, info = self.env.step(action)
         # the pole falling on the same step is a failure, even past the line
-        success = bool(obs[0] >= self.target_x) and not terminated
+        success = bool(travel_reached(obs, self.target_x)) and not terminated
         return obs, float(success), bool(terminated or success), bool(truncated), {**info, "is_success": success}
 
 
@@ -190,6 +230,7 @@ class PositionHoldTask(_InBandTask, gym.utils.RecordConstructorArgs):
     :param band: success band around x*, metres (0.5).
     :param upright: the angle gate, radians (0.2).
     :param success_steps: in-band upright steps that make the episode a success (500 = 10 s).
+    :param sparse: reward 1 per in-band upright step and 0 elsewhere, instead of the Gaussian.
     """
 
     def __init__(
@@ -200,21 +241,22 @@ class PositionHoldTask(_InBandTask, gym.utils.RecordConstructorArgs):
         band: float = 0.5,
         upright: float = 0.2,
         success_steps: int = 500,
+        sparse: bool = False,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
-            self, target_x=target_x, width=width, band=band, upright=upright, success_steps=success_steps
+            self, target_x=target_x, width=width, band=band, upright=upright, success_steps=success_steps,
+            sparse=sparse,
         )
         _InBandTask.__init__(self, env, "PositionHoldTask", success_steps)
         self.target_x = _check_finite("target_x", target_x)
         self.width = _check_positive("width", width)
         self.band = _check_positive("band", band)
         self.upright = _check_positive("upright", upright)
+        self.sparse = bool(sparse)
 
     def _score(self, obs: np.ndarray) -> tuple[float, bool]:
-        if abs(float(obs[2])) > self.upright:  # leaning past the gate: no reward, not in the band
-            return 0.0, False
-        offset = float(obs[0]) - self.target_x
-        return math.exp(-0.5 * (offset / self.width) ** 2), abs(offset) <= self.band
+        reward, in_band = hold_reward(obs, self.target_x, self.width, self.band, self.upright, self.sparse)
+        return float(reward), bool(in_band)
 
 
 def make_travel_env(target_x: float = 10.0, **cartpole_kwargs: Any) -> TravelTask:
@@ -250,7 +292,18 @@ def make_hold_env(
     )
 
 
+def make_sparse_hold_env(
+    target_x: float = 3.0, band: float = 0.5, upright: float = 0.2, success_steps: int = 500, **cartpole_kwargs: Any
+) -> PositionHoldTask:
+    """Entry point of ``CartPole-mod-hold-sparse``: :class:`PositionHoldTask` with ``sparse=True``."""
+    return PositionHoldTask(
+        CartPoleModEnv(**cartpole_kwargs), target_x=target_x, band=band, upright=upright,
+        success_steps=success_steps, sparse=True,
+    )
+
+
 # gym.make checks a creator's render modes through its ``metadata``
 make_travel_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]
 make_speed_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]
 make_hold_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]
+make_sparse_hold_env.metadata = CartPoleModEnv.metadata  # type: ignore[attr-defined]

@@ -50,6 +50,7 @@ __all__ = [
     "Report",
     "aligned_table",
     "evaluate_level",
+    "expressivity_table",
     "markdown_report",
     "metrics_table",
     "write_report",
@@ -188,6 +189,23 @@ def repertoire_table(metrics: dict[str, Any]) -> str:
     return aligned_table(header, rows)
 
 
+def expressivity_table(metrics: dict[str, Any]) -> str:
+    """Skill expressivity per level and task as an aligned Markdown table; '' if it was not measured."""
+    measured = metrics.get("expressivity")
+    if not measured:
+        return ""
+    names = list(measured["tasks"])
+    header = ["level", "every", *(f"{name} share" for name in names), *(f"{name} return" for name in names)]
+    rows = [["primitive", "7", *("100%" for _ in names),
+             *(f"{measured['tasks'][n]['primitive_return']:.0f}" for n in names)]]
+    for level in measured["levels"]:
+        entries = [measured["tasks"][n]["levels"][level] for n in names]
+        rows.append([level, str(entries[0]["steps"]),
+                     *("-" if e["share"] is None else f"{e['share']:.0%}" for e in entries),
+                     *(f"{e['return']:.0f}" for e in entries)])
+    return aligned_table(header, rows)
+
+
 def markdown_report(
     metrics: dict[str, Any], images: dict[int, dict[str, pathlib.Path]], out_dir: pathlib.Path, notes: list[str]
 ) -> str:
@@ -232,6 +250,20 @@ def markdown_report(
             repertoire,
             "",
         ]
+    expressivity = expressivity_table(metrics)
+    if expressivity:
+        lines += [
+            "## Skill expressivity per level",
+            "",
+            "A planner that tries the 81 skills of a 9 x 9 grid of the SkillWrapper's action box on copies of the "
+            "state at every decision (every 7 steps at level 1, 49 above) and runs the best by task reward plus an "
+            "LQR cost-to-go; share = its return over the same planner's over every 7-step primitive action "
+            "sequence (docs/downstream.md). hold: go to 3 m and stay; goto+10 / goto-10: the same at +-10 m. "
+            "A share near 100% means an agent over that level can do the task as well as over primitive actions.",
+            "",
+            expressivity,
+            "",
+        ]
     if notes:
         lines += ["> " + note for note in notes] + [""]
     for level in sorted(images):
@@ -264,6 +296,19 @@ def markdown_report(
     return "\n".join(lines)
 
 
+def _plannable(env_id: str, hierarchy: SkillHierarchy) -> bool:
+    """Whether the expressivity tasks (CartPole-mod's) fit the env the skills were trained on."""
+    import gymnasium as gym
+
+    from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
+
+    probe = gym.make(env_id)
+    try:
+        return isinstance(probe.unwrapped, CartPoleModEnv) and hierarchy.obs_dim == 4 and hierarchy.n_actions == 2
+    finally:
+        probe.close()
+
+
 def write_report(
     hierarchy: SkillHierarchy,
     out_dir: str | os.PathLike,
@@ -274,6 +319,7 @@ def write_report(
     seed: int = 0,
     images: bool = True,
     repertoire: bool = True,
+    expressivity: bool = True,
 ) -> Report:
     """Measure every level of ``hierarchy`` on ``env_id`` and write metrics.json, report.md and the pictures.
 
@@ -286,6 +332,8 @@ def write_report(
     :param images: False writes only the numbers (no Matplotlib needed).
     :param repertoire: also measure each level's skill repertoire (:mod:`~sb3_hlsl.evaluation.repertoire`,
         seconds per level) into ``level_L.repertoire``.
+    :param expressivity: also measure skill expressivity (:func:`~sb3_hlsl.planning.skill_expressivity`,
+        seconds; CartPole-mod only) into ``expressivity`` and ``level_L.expressivity``.
     """
     if grid_points < 1 or atlas_points < 1:
         raise ValueError(f"grid sizes must be >= 1, got grid_points={grid_points}, atlas_points={atlas_points}")
@@ -331,6 +379,16 @@ def write_report(
         except DependencyNotInstalled as err:
             notes.append(f"pictures skipped: {err}")
             draw = False
+    if expressivity:
+        if _plannable(env_id, hierarchy):
+            from sb3_hlsl.planning import skill_expressivity
+
+            measured_expressivity = skill_expressivity(hierarchy, seed=seed)
+            metrics["expressivity"] = measured_expressivity
+            for level, shares in measured_expressivity["levels"].items():
+                metrics[f"level_{level}"]["expressivity"] = shares
+        else:
+            notes.append(f"skill expressivity skipped: its planner tasks are CartPole-mod's, and {env_id} is not")
     metrics["selection_score"] = selection_score(metrics)
     metrics_path = out / "metrics.json"
     metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")

@@ -4,7 +4,7 @@ HLSL's outcome varies a lot with the seed (docs/benchmarks.md), so a sweep train
 keeps the best. The score is computed from a report's ``metrics.json`` (the same numbers
 ``sb3-hlsl report`` prints), so any saved model can be scored after the fact:
 
-    score = survival * ln(1 + spread) * repertoire
+    score = survival * ln(1 + spread) * repertoire * expressivity
 
 - ``survival``: the lowest success rate over the levels (share of grid skills that keep the pole
   up for their level's whole horizon). A hierarchy is only as usable as its weakest level: a level
@@ -20,10 +20,16 @@ keeps the best. The score is computed from a report's ``metrics.json`` (the same
   this term asks whether the skills are different behaviours, not one behaviour plus noise, and
   whether both latent dimensions matter (a dead dimension caps it at 4 of 16).
 
+- ``expressivity``: the mean over levels >= 2 (level 1 in a one-level model) of the level's skill
+  expressivity (:mod:`~sb3_hlsl.planning.expressivity`) averaged over its tasks, each share
+  clipped to [0, 1]: can a planner that picks the level's skills well do the downstream tasks
+  (hold at 3 m, go to +-10 m) as well as one over primitive actions? The other terms describe the
+  skills; this one asks whether they are usable, so ``best/`` is the seed an agent can use.
+
 Envs without a declared position (no travel metrics) drop the spread term; reports written
 without the repertoire (``write_report(..., repertoire=False)``, older metrics.json) drop the
-repertoire term. Steadiness (hold-still, cruise) is not in the score yet: no seed of the default
-schedule has a steady skill, so it would not separate them today.
+repertoire term; reports without expressivity (envs other than CartPole-mod, older
+metrics.json) drop the expressivity term.
 
 Any other per-level number can rank a sweep instead: ``level_<L>.<key>`` with a key of
 ``metrics.json`` (higher is better), e.g. ``level_3.travel_range``.
@@ -39,7 +45,7 @@ __all__ = ["DEFAULT_SELECT", "SCORE_FORMULA", "SELECTABLE_KEYS", "check_select",
 
 #: the score in one line, for reports and leaderboards
 SCORE_FORMULA = ("lowest success rate over the levels x ln(1 + top-level travel std) x mean N_eff/16 of the levels "
-                 ">= 2 (docs/scaling-out.md)")
+                 ">= 2 x their mean skill expressivity (docs/scaling-out.md)")
 
 #: the name of the default selection score
 DEFAULT_SELECT = "score"
@@ -59,6 +65,13 @@ def selection_score(metrics: dict[str, Any]) -> float:
     if all(repertoires):
         shares = [float(r["n_eff"]) / float(r["n_skills_probed"]) for r in repertoires]  # type: ignore[index]
         score *= sum(shares) / len(shares)
+    expressivities = [entry.get("expressivity") for entry in upper]
+    if all(expressivities):
+        per_level = []
+        for shares_by_task in expressivities:
+            values = [min(max(float(v), 0.0), 1.0) for v in shares_by_task.values() if v is not None]  # type: ignore[union-attr]
+            per_level.append(sum(values) / len(values) if values else 0.0)
+        score *= sum(per_level) / len(per_level)
     return score
 
 
