@@ -46,7 +46,7 @@ def sample(trial: Any, algo: str) -> dict[str, Any]:
             "learning_starts": trial.suggest_categorical("learning_starts", [50, 200, 500]),
             "net_arch": NET_ARCH[trial.suggest_categorical("net_arch", list(NET_ARCH))],
         }
-    n_envs = trial.suggest_categorical("n_envs", [1, 4, 8])
+    n_envs = trial.suggest_categorical("n_envs", [4, 8, 16])
     return {
         "n_envs": n_envs,
         "n_steps": trial.suggest_categorical("n_steps", [16, 32, 64, 128]),
@@ -74,6 +74,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--trials", type=int, default=12)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--enqueue", default=None, help="a Python dict literal of trial params to try first "
+                                                          "(e.g. rl-zoo3's CartPole-v1 settings)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
@@ -82,6 +84,10 @@ def main(argv: list[str] | None = None) -> None:
     sampler = optuna.samplers.TPESampler(seed=args.seed, n_startup_trials=min(6, args.trials))
     study = optuna.create_study(study_name="skill_agents", storage=storage, direction="maximize",
                                 sampler=sampler, load_if_exists=True)
+    if args.enqueue and not study.trials:
+        import ast
+
+        study.enqueue_trial(ast.literal_eval(args.enqueue))
     log_path = out / "trials.json"
     log: dict[str, Any] = json.loads(log_path.read_text()) if log_path.exists() else {
         "config": {"command": " ".join(["python", *sys.argv]), "machine": machine()}, "trials": []}

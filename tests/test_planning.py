@@ -105,6 +105,23 @@ def test_a_fall_ranks_below_every_upright_outcome() -> None:
     assert planner.plan(leaning).tolist() == [1]
 
 
+def test_two_decision_lookahead_escapes_a_greedy_trap() -> None:
+    """One push left pays a little at once; two pushes right pay much more: only lookahead sees it."""
+
+    def trap(obs: np.ndarray, fell: np.ndarray) -> np.ndarray:
+        v = obs[:, 1]
+        return np.where((v > -0.25) & (v < -0.15), 1.0, 0.0) + np.where(v > 0.35, 10.0, 0.0)
+
+    task = PlanningTask(trap, "CartPole-mod", name="trap")
+    greedy = SkillPlanner(PrimitiveCandidates(2, 1), task)
+    deep = SkillPlanner(PrimitiveCandidates(2, 1), task, lookahead=2, beam=2)
+    assert greedy.plan(UPRIGHT).tolist() == [0]
+    assert deep.plan(UPRIGHT).tolist() == [1]
+    assert deep.scores(UPRIGHT)[0].tolist() == [1.0, 10.0]
+    with pytest.raises(ValueError, match="lookahead must be 1 or 2"):
+        SkillPlanner(PrimitiveCandidates(2, 1), task, lookahead=3)
+
+
 def test_travel_goal_counts_once_and_ends_the_candidate() -> None:
     task = travel_task(0.05)  # two candidates from a state already moving right fast
     state = np.array([0.0, 1.0, 0.0, 0.0])

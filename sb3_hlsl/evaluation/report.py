@@ -258,7 +258,8 @@ def markdown_report(
             "A planner that tries the 81 skills of a 9 x 9 grid of the SkillWrapper's action box on copies of the "
             "state at every decision (every 7 steps at level 1, 49 above) and runs the best by task reward plus an "
             "LQR cost-to-go; share = its return over the same planner's over every 7-step primitive action "
-            "sequence (docs/downstream.md). hold: go to 3 m and stay; goto+10 / goto-10: the same at +-10 m. "
+            "sequence (docs/downstream.md), mean of 3 episodes. hold: go to 3 m and stay; goto+10 / goto-10: the same at "
+            "+-10 m. "
             "A share near 100% means an agent over that level can do the task as well as over primitive actions.",
             "",
             expressivity,
@@ -383,7 +384,7 @@ def write_report(
         if _plannable(env_id, hierarchy):
             from sb3_hlsl.planning import skill_expressivity
 
-            measured_expressivity = skill_expressivity(hierarchy, seed=seed)
+            measured_expressivity = skill_expressivity(hierarchy, n_episodes=3, seed=seed)
             metrics["expressivity"] = measured_expressivity
             for level, shares in measured_expressivity["levels"].items():
                 metrics[f"level_{level}"]["expressivity"] = shares

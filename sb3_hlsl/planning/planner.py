@@ -89,9 +89,19 @@ class SkillPlanner:
     :param task: the reward, goal and cost-to-go (:func:`~sb3_hlsl.planning.hold_task`, ...).
     :param state_fn: how :meth:`predict` gets the env's state from an observation (default: the
         observation itself, which is exact for CartPole-mod; other envs must pass one).
+    :param lookahead: decisions simulated ahead: 1 (greedy) or 2 (each of the ``beam`` best first
+        decisions is followed by the best second one).
+    :param beam: how many first decisions a two-decision lookahead looks past.
     """
 
-    def __init__(self, candidates: Candidates, task: PlanningTask, state_fn: StateFn | None = None) -> None:
+    def __init__(
+        self,
+        candidates: Candidates,
+        task: PlanningTask,
+        state_fn: StateFn | None = None,
+        lookahead: int = 1,
+        beam: int = 8,
+    ) -> None:
         if not isinstance(task, PlanningTask):
             raise TypeError(f"task must be a PlanningTask (hold_task(), travel_task(), ...), got {type(task).__name__}")
         for name in ("start", "resume", "size", "steps"):
@@ -99,8 +109,14 @@ class SkillPlanner:
                 raise TypeError(f"candidates must be SkillCandidates or PrimitiveCandidates, got {type(candidates)!r}")
         if state_fn is not None and not callable(state_fn):
             raise TypeError(f"state_fn must be callable or None, got {type(state_fn).__name__}")
+        if lookahead not in (1, 2):
+            raise ValueError(f"lookahead must be 1 or 2 decisions, got {lookahead!r}")
+        if not isinstance(beam, int) or beam < 1:
+            raise ValueError(f"beam must be a positive integer, got {beam!r}")
         self.candidates = candidates
         self.task = task
+        self.lookahead = lookahead
+        self.beam = beam
         self.env = self._make_env()
         self.state_fn = state_fn
         self._sims: dict[int, BatchEnv] = {}
@@ -154,18 +170,16 @@ class SkillPlanner:
         return self._sims[n]
 
     # ------------------------------------------------------------------ search
-    def scores(self, states: np.ndarray) -> np.ndarray:
-        """Score every candidate from every state: (n, S) -> (n, K) (see :mod:`~sb3_hlsl.planning.task`)."""
-        s = np.asarray(states, dtype=np.float64)
-        if s.ndim == 1:
-            s = s[None]
-        if s.ndim != 2 or not np.isfinite(s).all():
-            raise ValueError(f"states must be a finite (n, S) array, got shape {np.shape(states)}")
-        k, n = self.candidates.size, s.shape[0]
-        b = n * k
+    def _simulate(self, states: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Run candidate ``index[i]`` from ``states[i]`` for one decision, all rows at once.
+
+        Returns ``(score (m,), end states (m, S), open (m,))``: ``open`` is True where the copy is
+        still up and short of the goal, so a further decision can follow from its end state.
+        """
+        b = states.shape[0]
         sim = self._simulator(b)
-        obs = sim.set_state(np.repeat(s, k, axis=0))
-        runner = self.candidates.start(np.tile(np.arange(k), n))
+        obs = sim.set_state(states)
+        runner = self.candidates.start(index)
         reward = np.zeros(b)
         steps = np.zeros(b)
         alive = np.ones(b, dtype=bool)
@@ -184,11 +198,43 @@ class SkillPlanner:
             alive &= ~done
             if not alive.any():
                 break
+        end = sim.get_state()
         score = reward.copy()
         if task.value is not None and alive.any():
-            score[alive] += task.value(sim.get_state()[alive])
+            score[alive] += task.value(end[alive])
         score[fallen] = FALL_SCORE + steps[fallen]
-        return score.reshape(n, k)
+        return score, end, alive
+
+    def scores(self, states: np.ndarray) -> np.ndarray:
+        """Score every candidate from every state: (n, S) -> (n, K) (see :mod:`~sb3_hlsl.planning.task`).
+
+        With ``lookahead=2`` the ``beam`` best first decisions of each state are scored again as
+        their reward plus the best second decision from where they end (the others keep their
+        one-decision score minus a margin that ranks them below every re-scored one).
+        """
+        s = np.asarray(states, dtype=np.float64)
+        if s.ndim == 1:
+            s = s[None]
+        if s.ndim != 2 or not np.isfinite(s).all():
+            raise ValueError(f"states must be a finite (n, S) array, got shape {np.shape(states)}")
+        k, n = self.candidates.size, s.shape[0]
+        first, end, open_ = self._simulate(np.repeat(s, k, axis=0), np.tile(np.arange(k), n))
+        score = first.reshape(n, k)
+        if self.lookahead == 1:
+            return score
+        beam = min(self.beam, k)
+        top = np.argsort(-score, axis=1, kind="stable")[:, :beam]  # (n, beam) first decisions to look past
+        rows = (np.arange(n)[:, None] * k + top).reshape(-1)  # their rows in the first simulation
+        value = self.task.value
+        # the reward the first decision gathered, without the value added at its end
+        gathered = first[rows] - (value(end[rows]) if value is not None else 0.0)
+        gathered = np.where(open_[rows], gathered, first[rows])
+        second, _, _ = self._simulate(np.repeat(end[rows], k, axis=0), np.tile(np.arange(k), n * beam))
+        best_second = second.reshape(n * beam, k).max(axis=1)
+        total = np.where(open_[rows], gathered + best_second, first[rows]).reshape(n, beam)
+        deep = np.full((n, k), -np.inf)
+        np.put_along_axis(deep, top, total, axis=1)
+        return deep
 
     def plan(self, states: np.ndarray) -> np.ndarray:
         """The best candidate from each state: (n, S) -> (n,) indices (ties: the lowest index)."""
