@@ -1,25 +1,26 @@
-"""Keyword arguments for PPO / SAC acting through :class:`~sb3_hlsl.wrappers.SkillWrapper`.
+"""Keyword arguments for SAC / PPO acting through :class:`~sb3_hlsl.wrappers.SkillWrapper`.
 
 SB3's defaults assume one agent step is one env step. Through the wrapper one agent step is a
 whole skill: 7, 49 or 490 primitive steps at levels 1-3. With PPO's default ``n_steps=2048`` a
 single rollout is then 100k primitive steps at level 2 and 1M at level 3, so a normal budget gets a
 handful of updates; and ``gamma=0.99`` per *skill* discounts a reward 490 steps away as if it came
-after one. :func:`skill_agent_kwargs` rescales what depends on the time step:
+after one. :func:`skill_agent_kwargs` rescales what depends on the time step, with values measured
+on the position-hold task (docs/downstream.md; ``benchmarks/tune_skill_agents.py`` re-derives them):
 
-- **discount**: a fixed discount per *primitive* step, ``gamma_step`` (default ``0.99 ** (1/7)``,
-  i.e. 0.99 per primitive skill; a half-life of about 480 primitive steps), so the agent's
-  ``gamma = gamma_step ** skill_steps`` (0.99, 0.932, 0.495 at levels 1-3);
-- **PPO**: ``n_steps`` so that one rollout is about ``primitive_steps_per_rollout`` primitive steps
-  over all envs (2048, SB3's own rollout size in env steps), but at least 8 decisions an env;
-  ``batch_size`` 64, or half the rollout when that is smaller (so every update has >= 2
-  minibatches), with the rollout rounded up to a multiple of it (no truncated minibatch);
-  a higher learning rate (1e-3) above level 1, where there are few, informative decisions;
-- **SAC**: learning starts after 50 decisions (not 100 primitive-step-sized ones: 50 skills are
-  25k primitive steps at level 3), one gradient step per decision, learning rate 1e-3.
+- **discount**: a fixed discount per *primitive* step, ``gamma_step``, so the agent's
+  ``gamma = gamma_step ** skill_steps``: SAC 0.99 per 7 primitive steps (``0.99 ** (1/7)``), PPO
+  0.98 per 7 (rl-zoo3's CartPole-v1 value at level 1);
+- **SAC** (the default recommendation: an agent over skills makes few decisions per primitive
+  step, and an off-policy learner reuses each of them): learning starts after 50 decisions (not
+  100 primitive-step-sized ones: 50 skills are 25k primitive steps at level 3), one gradient step
+  per decision, learning rate 1e-3, batches of 64;
+- **PPO**: rl-zoo3's CartPole-v1 recipe, which a 10-trial Optuna study at level 1 did not beat:
+  ``n_steps`` so that one rollout is about ``primitive_steps_per_rollout`` (2048) primitive steps
+  over all envs, rounded down to a power of two (32 per env for 8 envs at level 1, the
+  recommended setting), at least 8 decisions an env; minibatches of 64 (or half the rollout when
+  that is smaller); 20 epochs; ``gae_lambda`` 0.8; learning rate 1e-3; ``log_std_init`` -0.5.
 
-The examples use these values; ``benchmarks/bench_downstream.py`` keeps the rule its published
-results were measured with (the same, without the rounding to whole minibatches). They are
-starting points, not tuned per task.
+The examples and the rl-zoo3 yamls in ``examples/hyperparams`` use these values.
 """
 
 from __future__ import annotations
@@ -27,10 +28,14 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["DEFAULT_GAMMA_STEP", "skill_agent_kwargs"]
+__all__ = ["DEFAULT_GAMMA_STEP", "PPO_GAMMA_STEP", "RECOMMENDED_PPO_ENVS", "skill_agent_kwargs"]
 
-#: discount per primitive step: 0.99 per 7-step primitive skill
+#: SAC's discount per primitive step: 0.99 per 7-step primitive skill
 DEFAULT_GAMMA_STEP = 0.99 ** (1.0 / 7.0)
+#: PPO's discount per primitive step: 0.98 per 7-step primitive skill (rl-zoo3's CartPole-v1 gamma)
+PPO_GAMMA_STEP = 0.98 ** (1.0 / 7.0)
+#: the number of envs PPO's settings were tuned with (``make_vec_env(..., n_envs=8)``)
+RECOMMENDED_PPO_ENVS = 8
 _ALGOS = ("PPO", "SAC")
 
 
@@ -56,28 +61,35 @@ def _skill_steps(env_or_steps: Any) -> int:
 
 def skill_agent_kwargs(
     env_or_steps: Any,
-    algo: str = "PPO",
+    algo: str = "SAC",
     n_envs: int = 1,
-    gamma_step: float = DEFAULT_GAMMA_STEP,
+    gamma_step: float | None = None,
     primitive_steps_per_rollout: int = 2048,
 ) -> dict[str, Any]:
     """Recommended SB3 keyword arguments for ``algo`` acting through a SkillWrapper.
 
     ::
 
-        env = SkillWrapper(gym.make("CartPole-mod"), "hlsl.zip", level=3)
-        PPO("MlpPolicy", env, **skill_agent_kwargs(env, "PPO")).learn(2_000)
+        env = SkillWrapper(Monitor(gym.make("CartPole-mod-hold")), "hlsl.zip", level=1)
+        SAC("MlpPolicy", env, **skill_agent_kwargs(env, "SAC")).learn(15_000)
+
+        vec = make_vec_env(lambda: SkillWrapper(...), n_envs=8)
+        PPO("MlpPolicy", vec, **skill_agent_kwargs(vec, "PPO", n_envs=8))
 
     :param env_or_steps: the SkillWrapper, a VecEnv of them, or the primitive steps of one skill.
-    :param algo: ``"PPO"`` or ``"SAC"``.
-    :param n_envs: parallel envs (PPO: the rollout is split over them).
-    :param gamma_step: discount per primitive step; the agent's is ``gamma_step ** skill_steps``.
+    :param algo: ``"SAC"`` (the default recommendation) or ``"PPO"``.
+    :param n_envs: parallel envs (PPO: the rollout is split over them; 8 is what was tuned).
+    :param gamma_step: discount per primitive step; the agent's is ``gamma_step ** skill_steps``
+        (None: the algorithm's, :data:`DEFAULT_GAMMA_STEP` for SAC, :data:`PPO_GAMMA_STEP` for PPO).
     :param primitive_steps_per_rollout: PPO: primitive steps one rollout aims at, over all envs.
-    :returns: keyword arguments (``gamma``, ``learning_rate`` and the algorithm's batch sizes).
+    :returns: keyword arguments (``gamma``, ``learning_rate``, the algorithm's batch sizes and, for
+        PPO, ``policy_kwargs``).
     """
     name = algo.upper() if isinstance(algo, str) else getattr(algo, "__name__", str(algo)).upper()
     if name not in _ALGOS:
         raise ValueError(f"no recommendation for {algo!r}: use one of {', '.join(_ALGOS)}")
+    if gamma_step is None:
+        gamma_step = PPO_GAMMA_STEP if name == "PPO" else DEFAULT_GAMMA_STEP
     if not 0.0 < gamma_step <= 1.0:
         raise ValueError(f"gamma_step must be in (0, 1], got {gamma_step}")
     if n_envs < 1 or primitive_steps_per_rollout < 1:
@@ -86,10 +98,9 @@ def skill_agent_kwargs(
     steps = _skill_steps(env_or_steps)
     gamma = gamma_step**steps
     if name == "PPO":
-        n_steps = max(8, primitive_steps_per_rollout // (steps * n_envs))
-        if n_steps * n_envs >= 128:  # minibatches of 64: round the rollout up to a multiple of 64
-            unit = 64 // math.gcd(64, n_envs)
-            n_steps = -(-n_steps // unit) * unit
+        per_env = primitive_steps_per_rollout // (steps * n_envs)
+        n_steps = max(8, 2 ** int(math.log2(per_env)) if per_env >= 1 else 1)
+        if n_steps * n_envs >= 128:  # whole minibatches of 64
             batch_size = 64
         else:  # two minibatches
             n_steps += (n_steps * n_envs) % 2
@@ -97,9 +108,11 @@ def skill_agent_kwargs(
         return {
             "n_steps": n_steps,
             "batch_size": batch_size,
+            "n_epochs": 20,
             "gamma": gamma,
-            "gae_lambda": 0.95,
-            "learning_rate": 1e-3 if steps > 7 else 3e-4,
+            "gae_lambda": 0.8,
+            "learning_rate": 1e-3,
+            "policy_kwargs": {"log_std_init": -0.5},
         }
     return {
         "learning_starts": 50,

@@ -12,27 +12,39 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_hlsl import SkillWrapper, skill_agent_kwargs
-from sb3_hlsl.hyperparams import DEFAULT_GAMMA_STEP
+from sb3_hlsl.hyperparams import DEFAULT_GAMMA_STEP, PPO_GAMMA_STEP, RECOMMENDED_PPO_ENVS
 
 EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / "examples" / "hyperparams"
 
 
-@pytest.mark.parametrize(("steps", "n_steps", "batch_size"), [(7, 320, 64), (49, 42, 21), (490, 8, 4)])
-def test_ppo_rollouts_are_about_2048_primitive_steps(steps: int, n_steps: int, batch_size: int):
-    kwargs = skill_agent_kwargs(steps, "PPO")
+@pytest.mark.parametrize(("steps", "n_envs", "n_steps", "batch_size"),
+                         [(7, 8, 32, 64), (7, 1, 256, 64), (7, 4, 64, 64), (49, 1, 32, 16), (49, 8, 8, 32),
+                          (490, 1, 8, 4)])
+def test_ppo_rollouts_are_about_2048_primitive_steps(steps: int, n_envs: int, n_steps: int, batch_size: int):
+    kwargs = skill_agent_kwargs(steps, "PPO", n_envs=n_envs)
     assert kwargs["n_steps"] == n_steps and kwargs["batch_size"] == batch_size
-    assert kwargs["n_steps"] % kwargs["batch_size"] == 0  # whole minibatches
-    assert kwargs["batch_size"] <= kwargs["n_steps"] // 2  # >= 2 minibatches per epoch
-    assert kwargs["gamma"] == pytest.approx(0.99 ** (steps / 7))  # 0.99 per 7 primitive steps
-    assert kwargs["learning_rate"] == (3e-4 if steps == 7 else 1e-3)
-    split = skill_agent_kwargs(steps, "PPO", n_envs=4)
-    assert (split["n_steps"] * 4) % split["batch_size"] == 0
-    assert abs(split["n_steps"] * 4 * steps - 2048) <= 4 * 64 * steps or split["n_steps"] == 8
+    rollout = kwargs["n_steps"] * n_envs
+    assert rollout % kwargs["batch_size"] == 0  # whole minibatches
+    assert kwargs["batch_size"] <= rollout // 2 or rollout == 64  # >= 2 minibatches, or one of 64
+    assert rollout * steps <= 2048 or kwargs["n_steps"] == 8  # never past the target, except the 8-decision floor
+    assert kwargs["n_steps"] & (kwargs["n_steps"] - 1) == 0  # a power of two
+    # the rl-zoo3 CartPole-v1 recipe the tuning study kept (docs/downstream.md)
+    assert kwargs["gamma"] == pytest.approx(0.98 ** (steps / 7))
+    assert (kwargs["n_epochs"], kwargs["gae_lambda"], kwargs["learning_rate"]) == (20, 0.8, 1e-3)
+    assert kwargs["policy_kwargs"] == {"log_std_init": -0.5}
+
+
+def test_sac_is_the_default_and_its_values():
+    kwargs = skill_agent_kwargs(7)
+    assert kwargs == skill_agent_kwargs(7, "SAC")
+    assert kwargs == {"learning_starts": 50, "batch_size": 64, "buffer_size": 100_000, "train_freq": 1,
+                      "gradient_steps": 1, "gamma": pytest.approx(0.99), "learning_rate": 1e-3}
 
 
 def test_the_discount_is_per_primitive_step():
     for steps in (1, 7, 49, 490):
         assert skill_agent_kwargs(steps, "SAC")["gamma"] == pytest.approx(DEFAULT_GAMMA_STEP**steps)
+        assert skill_agent_kwargs(steps, "PPO")["gamma"] == pytest.approx(PPO_GAMMA_STEP**steps)
     assert skill_agent_kwargs(49, "sac", gamma_step=0.999)["gamma"] == pytest.approx(0.999**49)
 
 
@@ -53,18 +65,26 @@ def test_reads_the_skill_length_from_wrappers_and_rejects_the_rest():
 def test_ppo_updates_with_them_through_the_wrapper():
     model = tiny_model()
     env = SkillWrapper(gym.make("CartPole-mod"), model, level=2)
-    kwargs = skill_agent_kwargs(env, "PPO")
-    agent = PPO("MlpPolicy", env, **kwargs, n_epochs=1, seed=0, device="cpu")
+    kwargs = {**skill_agent_kwargs(env, "PPO"), "n_epochs": 1}
+    agent = PPO("MlpPolicy", env, **kwargs, seed=0, device="cpu")
+    assert float(agent.policy.log_std.detach()[0]) == -0.5  # policy_kwargs reach the policy
     agent.learn(2 * kwargs["n_steps"])
     assert agent.num_timesteps == 2 * kwargs["n_steps"] and agent._n_updates >= 2  # two rollouts, real updates
 
 
 @pytest.mark.parametrize("algo", ["PPO", "SAC"])
 def test_the_rl_zoo_yaml_matches(algo: str):
+    """The yaml's active block is level 1 (7 steps), its commented block level 2 (49 steps)."""
     text = (EXAMPLES / f"{algo.lower()}.yml").read_text()
     active = dict(re.findall(r"^  (\w+): ([^\s#]+)$", text, flags=re.M))
-    level3 = dict(re.findall(r"^#  (\w+): (\S+)$", text, flags=re.M))
-    for values, steps in ((active, 49), (level3, 490)):
-        for key, expected in skill_agent_kwargs(steps, algo).items():
-            assert float(values[key]) == pytest.approx(expected, rel=1e-5), (key, steps)
-    assert "level: 2" in text and "sb3_hlsl.wrappers.SkillWrapper" in text
+    level2 = dict(re.findall(r"^#  (\w+): (\S+)$", text, flags=re.M))
+    n_envs = RECOMMENDED_PPO_ENVS if algo == "PPO" else 1
+    for values, steps in ((active, 7), (level2, 49)):
+        if algo == "PPO":
+            assert int(values["n_envs"]) == n_envs
+        for key, expected in skill_agent_kwargs(steps, algo, n_envs=n_envs).items():
+            if key == "policy_kwargs":
+                assert values[key] == f'"dict({", ".join(f"{k}={v}" for k, v in expected.items())})"', key
+            else:
+                assert float(values[key]) == pytest.approx(expected, rel=1e-5), (key, steps)
+    assert "level: 1" in text and "sb3_hlsl.wrappers.SkillWrapper" in text and "CartPole-mod-hold" in text

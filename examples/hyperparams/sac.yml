@@ -1,27 +1,30 @@
-# rl-zoo3 hyper-parameters for SAC acting through sb3_hlsl.SkillWrapper on CartPole-mod:
-# The values are sb3_hlsl.skill_agent_kwargs(skill_steps, "SAC") (tests/test_hyperparams.py checks
-# that they agree): one agent step is a whole skill, 49 primitive steps at level 2, so the
-# discount and the batch sizes are set per skill. For level 3 (490 steps) use the values in
-# the comment block below. n_timesteps counts agent steps (skills).
-CartPole-mod:
+# rl-zoo3 hyper-parameters for SAC acting through sb3_hlsl.SkillWrapper on the position-hold task
+# (python -m rl_zoo3.train --algo sac --env CartPole-mod-hold --conf-file examples/hyperparams/sac.yml
+#  --gym-packages sb3_hlsl). The values are sb3_hlsl.skill_agent_kwargs(skill_steps, "SAC")
+# (tests/test_hyperparams.py checks that they agree): one agent step is a whole skill, 7 primitive
+# steps at level 1, so the discount is set per skill. SAC over level 1 is the recommended agent on
+# hold (docs/downstream.md: 95-98% of the LQR controller within 200k primitive steps). For level 2
+# (49 steps) use the values in the comment block below. n_timesteps counts agent steps (skills):
+# 28,600 level-1 skills are 200k primitive steps.
+CartPole-mod-hold:
   env_wrapper:
     - sb3_hlsl.wrappers.SkillWrapper:
         model: hlsl_cartpole.zip
-        level: 2
+        level: 1
   policy: 'MlpPolicy'
-  n_timesteps: 2000
+  n_timesteps: 28600
   learning_starts: 50
   batch_size: 64
   buffer_size: 100000
   train_freq: 1
   gradient_steps: 1
-  gamma: 0.932065
+  gamma: 0.99
   learning_rate: 0.001
-# level 3 (set level: 3 above):
+# level 2 (set level: 2 above, n_timesteps: 4080):
 #  learning_starts: 50
 #  batch_size: 64
 #  buffer_size: 100000
 #  train_freq: 1
 #  gradient_steps: 1
-#  gamma: 0.494839
+#  gamma: 0.932065
 #  learning_rate: 0.001
