@@ -9,6 +9,7 @@ nav:
   - API: api.md
   - Scaling out (several seeds, Ray): scaling-out.md
   - Deviations from the reference: deviations.md
+  - Downstream (agents, planner): downstream.md
   - Benchmarks: benchmarks.md
   - FAQ: faq.md
 theme:

@@ -22,7 +22,7 @@ import torch
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_hlsl import HLSL, SkillWrapper
-from sb3_hlsl.envs.tasks import TRAVEL_TASK_ID
+from sb3_hlsl.envs.tasks import HOLD_TASK_ID
 from sb3_hlsl.evaluation.downstream import evaluate_task
 from sb3_hlsl.wrappers import PrimitiveStepBudget
 
@@ -30,10 +30,12 @@ from sb3_hlsl.wrappers import PrimitiveStepBudget
 def parse_args(doc: str, argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", default=None, help="HLSL zip (default: train a quick one first)")
-    parser.add_argument("--task", default=TRAVEL_TASK_ID, help="task env id (CartPole-mod-travel / -speed)")
-    parser.add_argument("--level", type=int, default=2, help="skill level the agent chooses (1..3)")
+    parser.add_argument("--task", default=HOLD_TASK_ID,
+                        help="task env id (CartPole-mod-hold / -hold-sparse / -travel / -speed)")
+    parser.add_argument("--level", type=int, default=1,
+                        help="skill level the agent chooses (1..3; 1 is the recommended one on hold)")
     parser.add_argument("--budget", type=int, default=20_000, help="training budget in PRIMITIVE env steps")
-    parser.add_argument("--n-envs", type=int, default=4, help="parallel envs (on-policy agents)")
+    parser.add_argument("--n-envs", type=int, default=8, help="parallel envs (PPO; its settings were tuned with 8)")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="folder for the agent zip (default: a temporary folder)")

@@ -3,7 +3,7 @@
 Usage::
 
     python examples/downstream_ppo.py                                  # trains a quick model first (~5 s)
-    python examples/downstream_ppo.py --model runs/skills/hlsl.zip --level 3 --budget 200000
+    python examples/downstream_ppo.py --model runs/skills/hlsl.zip --level 1 --budget 200000
 
 See ``_downstream.py`` for the env stack (Monitor inside the SkillWrapper) and the budget.
 """
@@ -23,7 +23,8 @@ from sb3_hlsl.hyperparams import skill_agent_kwargs
 
 def make_agent(args: argparse.Namespace, make_env: Callable[[], gym.Env]) -> PPO:
     vec = DummyVecEnv([make_env for _ in range(args.n_envs)])
-    # One agent step is a whole skill: discount per primitive step, rollouts of about 2048 primitive steps.
+    # One agent step is a whole skill: discount per primitive step, rollouts of about 2048 primitive steps,
+    # otherwise rl-zoo3's CartPole-v1 recipe (docs/downstream.md).
     kwargs = skill_agent_kwargs(vec, "PPO", n_envs=args.n_envs)
     return PPO("MlpPolicy", vec, **kwargs, seed=args.seed, device="cpu", verbose=0)
 

@@ -1,9 +1,9 @@
-"""SAC on learned skills: the off-policy counterpart of downstream_ppo.py.
+"""SAC on learned skills, the recommended downstream agent (docs/downstream.md).
 
 Usage::
 
     python examples/downstream_sac.py                                  # trains a quick model first (~5 s)
-    python examples/downstream_sac.py --model runs/skills/hlsl.zip --level 3 --budget 200000
+    python examples/downstream_sac.py --model runs/skills/hlsl.zip --level 1 --budget 200000   # ~96% of the controller
 
 See ``_downstream.py`` for the env stack (Monitor inside the SkillWrapper) and the budget.
 """
