@@ -14,7 +14,8 @@ whole budget curve (return against primitive steps). Agent settings are
 ``--set`` says otherwise (PPO or DQN). ``--decision-steps`` overrides the wrapper's skill_steps,
 ``--latent-scale`` its latent scale. Writes ``<out>/runs.json`` (rewritten after every run) and
 prints a table: mean final return per (model, level) with a 95% bootstrap interval over agent
-seeds, and its share of the LQR controller's return where the task has one.
+seeds, its share of the LQR controller's return where the task has one, and the skill planner's
+return over the same level and decision interval (what the level can express; 3 episodes).
 """
 
 from __future__ import annotations
@@ -160,9 +161,26 @@ def controller_return(task: str, task_kwargs: dict[str, Any], episodes: int) -> 
     return float(np.mean(returns))
 
 
-def table(runs: list[dict[str, Any]], ceiling: float | None) -> str:
-    lines = ["| model | level | seeds | final return [95% CI] | share of controller | success | s/run |",
-             "|---|---|---|---|---|---|---|"]
+def planner_return(task: str, task_kwargs: dict[str, Any], model: str, level: int, decision_steps: int | None,
+                   episodes: int) -> float | None:
+    """The skill planner's return over the same level and interval on the same task (None for other tasks)."""
+    from sb3_hlsl import HLSL
+    from sb3_hlsl.planning import SkillPlanner, hold_task, travel_task
+
+    if level == 0:
+        return None
+    builders = {"CartPole-mod-hold": lambda: hold_task(**task_kwargs),
+                "CartPole-mod-hold-sparse": lambda: hold_task(sparse=True, **task_kwargs),
+                "CartPole-mod-travel": lambda: travel_task(**task_kwargs)}
+    if task not in builders:
+        return None
+    planner = SkillPlanner.for_level(HLSL.load(model, device="cpu"), level, builders[task](), steps=decision_steps)
+    return planner.evaluate(episodes, 1_000_000).mean_return
+
+
+def table(runs: list[dict[str, Any]], ceiling: float | None, planners: dict[str, float | None]) -> str:
+    lines = ["| model | level | seeds | final return [95% CI] | share of controller | success | planner | s/run |",
+             "|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["model"], r["level"]) for r in runs})
     for model, level in keys:
         mine = [r for r in runs if r["model"] == model and r["level"] == level]
@@ -171,8 +189,9 @@ def table(runs: list[dict[str, Any]], ceiling: float | None) -> str:
         success = np.mean([r["eval_success"] for r in mine])
         secs = np.mean([r["train_seconds"] for r in mine])
         name = pathlib.Path(model).parent.name if level > 0 else "flat"
+        plan = planners.get(f"{model}|{level}")
         lines.append(f"| {name} | {level} | {len(mine)} | {mean:.0f} [{lo:.0f}, {hi:.0f}] | {share} | "
-                     f"{success:.2f} | {secs:.0f} |")
+                     f"{success:.2f} | {'-' if plan is None else f'{plan:.0f}'} | {secs:.0f} |")
     return "\n".join(lines)
 
 
@@ -192,10 +211,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--latent-scale", type=float, default=None)
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--from-json", nargs="+", default=None, metavar="RUNS_JSON",
+                        help="only print the table of finished runs (several runs.json files are merged)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.from_json:
+        saved = [json.loads(pathlib.Path(p).read_text()) for p in args.from_json]
+        merged = [r for d in saved for r in d["runs"]]
+        first = merged[0]
+        planners = {f"{m}|{lv}": planner_return(first["task"], first["task_kwargs"], m, lv, first["decision_steps"], 3)
+                    for m, lv in sorted({(r["model"], r["level"]) for r in merged})}
+        text = table(merged, saved[0]["config"]["controller_return"], planners)
+        print(text)
+        commands = "\n".join(f"`{d['config']['command']}`" for d in saved)
+        (out / "table.md").write_text(f"{commands}\n\n{saved[0]['config']['machine']}\n\n{text}\n")
+        return
     task_kwargs = ast.literal_eval(args.task_kwargs)
     overrides = parse_sets(args.set)
     jobs = []
@@ -207,9 +239,11 @@ def main(argv: list[str] | None = None) -> None:
                              "eval_episodes": args.eval_episodes, "decision_steps": args.decision_steps,
                              "latent_scale": args.latent_scale, "overrides": overrides})
     ceiling = controller_return(args.task, task_kwargs, args.eval_episodes)
+    planners = {f"{m}|{lv}": planner_return(args.task, task_kwargs, m, lv, args.decision_steps, 3)
+                for lv in args.levels for m in (args.models if lv > 0 else ["-"])}
     config = {"command": " ".join(["python", *sys.argv]), "machine": machine(), "controller_return": ceiling,
-              "jobs": len(jobs)}
-    print(f"{len(jobs)} runs; controller {ceiling}", flush=True)
+              "planner_returns": planners, "jobs": len(jobs)}
+    print(f"{len(jobs)} runs; controller {ceiling}; planner {planners}", flush=True)
     runs: list[dict[str, Any]] = []
     start = time.perf_counter()
 
@@ -228,7 +262,7 @@ def main(argv: list[str] | None = None) -> None:
         with cf.ProcessPoolExecutor(args.jobs, mp_context=mp.get_context("spawn")) as pool:
             for fut in cf.as_completed([pool.submit(run_one, job) for job in jobs]):
                 record(fut.result())
-    text = table(runs, ceiling)
+    text = table(runs, ceiling, planners)
     print(text)
     (out / "table.md").write_text(f"`{config['command']}`\n\n{config['machine']}\n\n{text}\n")
 

@@ -8,7 +8,7 @@ values are what ``--set`` of ``bench_skill_agents.py`` takes, so the best trial 
 
     python benchmarks/bench_skill_agents.py --set gradient_steps=8 learning_rate=0.0007 ... --seeds 5
 
-Usage::
+Needs Optuna (``pip install -e ".[tune]"``). Usage::
 
     python benchmarks/tune_skill_agents.py --algo SAC --level 2 --models A.zip B.zip --budget 100000 \\
         --trials 12 --out benchmarks/results/tuning/sac_l2_hold
