@@ -13,7 +13,9 @@ on the position-hold task (docs/downstream.md; ``benchmarks/tune_skill_agents.py
 - **SAC** (the default recommendation: an agent over skills makes few decisions per primitive
   step, and an off-policy learner reuses each of them): learning starts after 50 decisions (not
   100 primitive-step-sized ones: 50 skills are 25k primitive steps at level 3), one gradient step
-  per decision, learning rate 1e-3, batches of 64;
+  per 7 primitive steps of the skill, up to 8 (1 at level 1, 7 at level 2: sample reuse, so a
+  level-2 agent gets as many updates per primitive step as a level-1 one), learning rate 1e-3,
+  batches of 64;
 - **PPO**: rl-zoo3's CartPole-v1 recipe, which a 10-trial Optuna study at level 1 did not beat:
   ``n_steps`` so that one rollout is about ``primitive_steps_per_rollout`` (2048) primitive steps
   over all envs, rounded down to a power of two (32 per env for 8 envs at level 1, the
@@ -119,7 +121,7 @@ def skill_agent_kwargs(
         "batch_size": 64,
         "buffer_size": 100_000,
         "train_freq": 1,
-        "gradient_steps": 1,
+        "gradient_steps": min(8, max(1, round(steps / 7))),
         "gamma": gamma,
         "learning_rate": 1e-3,
     }

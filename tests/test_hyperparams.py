@@ -41,6 +41,11 @@ def test_sac_is_the_default_and_its_values():
                       "gradient_steps": 1, "gamma": pytest.approx(0.99), "learning_rate": 1e-3}
 
 
+@pytest.mark.parametrize(("steps", "gradient_steps"), [(1, 1), (7, 1), (14, 2), (49, 7), (490, 8)])
+def test_sac_reuses_samples_in_proportion_to_the_skill_length(steps: int, gradient_steps: int):
+    assert skill_agent_kwargs(steps, "SAC")["gradient_steps"] == gradient_steps
+
+
 def test_the_discount_is_per_primitive_step():
     for steps in (1, 7, 49, 490):
         assert skill_agent_kwargs(steps, "SAC")["gamma"] == pytest.approx(DEFAULT_GAMMA_STEP**steps)

@@ -25,6 +25,6 @@ CartPole-mod-hold:
 #  batch_size: 64
 #  buffer_size: 100000
 #  train_freq: 1
-#  gradient_steps: 1
+#  gradient_steps: 7
 #  gamma: 0.932065
 #  learning_rate: 0.001
