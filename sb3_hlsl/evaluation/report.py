@@ -258,9 +258,9 @@ def markdown_report(
             "A planner that tries the 81 skills of a 9 x 9 grid of the SkillWrapper's action box on copies of the "
             "state at every decision (every 7 steps at level 1, 49 above) and runs the best by task reward plus an "
             "LQR cost-to-go; share = its return over the same planner's over every 7-step primitive action "
-            "sequence (docs/downstream.md), mean of 3 episodes. hold: go to 3 m and stay; goto+10 / goto-10: the same at "
-            "+-10 m. "
-            "A share near 100% means an agent over that level can do the task as well as over primitive actions.",
+            "sequence (docs/downstream.md), mean of 3 episodes. hold: go to 3 m and stay; goto+10 / goto-10: "
+            "the same at +-10 m. A share near 100% means an agent over that level can do the task as well as "
+            "over primitive actions.",
             "",
             expressivity,
             "",
