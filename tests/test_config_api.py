@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import pathlib
+import platform
 
 import numpy as np
 import pytest
@@ -54,24 +56,55 @@ _REFERENCE_BUGS = {"fix_mask_padding": False, "fix_cap_edge_flips": False, "fix_
 # - the training-speed work (issue 11: the fused C++ LSTM recurrence, fused Adam) changed float
 #   rounding, so the values were re-recorded then (same env and gradient step counts).
 # A deliberate change of the algorithm or of float rounding updates them, with the reason in the commit.
+#
+# The values depend on the CPU as well: torch picks its float kernels by instruction set and the
+# C++ recurrence is compiled for the machine, so the same code trains other bits on another CPU.
+# They are kept per CPU (vendor, torch's CPU capability). The Intel Xeon values are the original
+# recording (its capability was not recorded, so they stand for any Intel CPU); the AMD EPYC AVX2
+# values were recorded at main 7d08666 and again with the planner work, identical both times.
+_INTEL = "GenuineIntel"
+_AMD_AVX2 = "AuthenticAMD-AVX2"
 PINNED_RUNS = {
-    "tiny": (
-        dict(TINY),
-        "f10b9b6bfa073cde44f4e53d0ac3db78ef04983d2d7f1c87b37b96d3a7f361ce", 2693, 25,
-    ),
-    "quick": (
-        {"schedule": "quick", "seed": 0},
-        "daa7f8868636029291217c1587f6387fefa557bb8ab39bc3712cb1948b171550", 13179, 51,
-    ),
-    "quick-reference-bugs": (
-        {"schedule": "quick", "seed": 1, **_REFERENCE_BUGS},
-        "48cb3734b1a9c65077cdcb9feb2fd9b76e7753e02c0591f238436bf27f1077e2", 88645, 50,
-    ),
-    "rich": (_RICH, "ee9e13c0fef991b05af7124d9018533c6b20262bc906977b4f406eb7db96d7b2", 69022, 253),
-    "rich-reference-bugs": (
-        {**_RICH, **_REFERENCE_BUGS}, "1efcf365dbfedd6340173470aad56264d121475f87e47076e929aea8909e815b", 185767, 278,
-    ),
+    "tiny": (dict(TINY), {
+        _INTEL: ("f10b9b6bfa073cde44f4e53d0ac3db78ef04983d2d7f1c87b37b96d3a7f361ce", 2693, 25),
+        _AMD_AVX2: ("818a3facf4375f2f24e8ed1776f6e846bb9b81879eb1ce99f88ee91e41557129", 2693, 25),
+    }),
+    "quick": ({"schedule": "quick", "seed": 0}, {
+        _INTEL: ("daa7f8868636029291217c1587f6387fefa557bb8ab39bc3712cb1948b171550", 13179, 51),
+        _AMD_AVX2: ("072ecafcbe8669f9694be6548a99b7b1c4de1a3c4f8407b2b2c31f6a409d4eb0", 13179, 51),
+    }),
+    "quick-reference-bugs": ({"schedule": "quick", "seed": 1, **_REFERENCE_BUGS}, {
+        _INTEL: ("48cb3734b1a9c65077cdcb9feb2fd9b76e7753e02c0591f238436bf27f1077e2", 88645, 50),
+        _AMD_AVX2: ("6dd1c9d1693a4b866412cc5e32af97ac74ca393ac2d97225ce4e7e5a95bc421b", 88645, 50),
+    }),
+    "rich": (_RICH, {
+        _INTEL: ("ee9e13c0fef991b05af7124d9018533c6b20262bc906977b4f406eb7db96d7b2", 69022, 253),
+        _AMD_AVX2: ("0e90c5e6187ae4143002f3077ca12545c010d184203916569fce64a4f96aa30a", 75372, 268),
+    }),
+    "rich-reference-bugs": ({**_RICH, **_REFERENCE_BUGS}, {
+        _INTEL: ("1efcf365dbfedd6340173470aad56264d121475f87e47076e929aea8909e815b", 185767, 278),
+        _AMD_AVX2: ("770668fd2b6e0799e8ef93984fdbc666d68f974a04d61fc0e92229b866178ee7", 181505, 270),
+    }),
 }
+
+
+def _cpu_key() -> str:
+    """``vendor-capability`` of this CPU, e.g. ``AuthenticAMD-AVX2`` (vendor from /proc/cpuinfo on Linux)."""
+    vendor = platform.processor() or platform.machine()
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("vendor_id"):
+                vendor = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{vendor}-{torch.backends.cpu.get_cpu_capability()}"
+
+
+def _pinned_for_this_cpu(name: str) -> tuple[str, int, int] | None:
+    recorded = PINNED_RUNS[name][1]
+    key = _cpu_key()
+    return recorded.get(key, recorded.get(key.split("-")[0]))
 
 
 @pytest.mark.skipif(
@@ -80,7 +113,12 @@ PINNED_RUNS = {
 )
 @pytest.mark.parametrize("name", sorted(PINNED_RUNS))
 def test_seeded_quick_runs_train_the_pinned_weights(name: str) -> None:
-    kwargs, sha, env_steps, gradient_steps = PINNED_RUNS[name]
+    pinned = _pinned_for_this_cpu(name)
+    if pinned is None:
+        pytest.skip(f"no checksums recorded for this CPU ({_cpu_key()}): record them from a run of the code they "
+                    "must match, and add them to PINNED_RUNS")
+    kwargs = PINNED_RUNS[name][0]
+    sha, env_steps, gradient_steps = pinned
     model = HLSL("CartPole-mod", **kwargs).learn()
     assert (model.num_timesteps, model.trainer.gradient_steps) == (env_steps, gradient_steps)
     assert weights_sha256(model) == sha
