@@ -102,11 +102,8 @@ def skill_agent_kwargs(
     if name == "PPO":
         per_env = primitive_steps_per_rollout // (steps * n_envs)
         n_steps = max(8, 2 ** int(math.log2(per_env)) if per_env >= 1 else 1)
-        if n_steps * n_envs >= 128:  # whole minibatches of 64
-            batch_size = 64
-        else:  # two minibatches
-            n_steps += (n_steps * n_envs) % 2
-            batch_size = n_steps * n_envs // 2
+        # whole minibatches of 64, or two minibatches of a smaller (always even) rollout
+        batch_size = 64 if n_steps * n_envs >= 128 else n_steps * n_envs // 2
         return {
             "n_steps": n_steps,
             "batch_size": batch_size,

@@ -49,10 +49,17 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_hlsl.sampling.rollout import SkillStack
 
-__all__ = ["DEFAULT_LATENT_SCALE", "PrimitiveStepBudget", "SkillWrapper", "default_skill_steps"]
+__all__ = ["DEFAULT_LATENT_SCALE", "PrimitiveStepBudget", "SkillWrapper", "check_skill_level", "default_skill_steps"]
 
 #: the standard normal's 99th percentile: the skill grid spans [-2.326, 2.326]^d
 DEFAULT_LATENT_SCALE = 2.3263478740408408
+
+
+def check_skill_level(level: Any, n_levels: int) -> int:
+    """``level`` as an int if it names a level of an ``n_levels``-level model, else a ValueError saying which do."""
+    if not isinstance(level, int | np.integer) or isinstance(level, bool) or not 1 <= level <= n_levels:
+        raise ValueError(f"level must be in [1, {n_levels}] for this {n_levels}-level HLSL model, got {level!r}")
+    return int(level)
 
 
 def default_skill_steps(n_levels: int, chunk_length: int, n_chunks: int, level: int) -> int:
@@ -97,11 +104,9 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.model = _load_model(model)
         hierarchy = self.model.policy.hierarchy
         n_levels = hierarchy.n_levels
-        if not isinstance(level, int | np.integer) or isinstance(level, bool) or not 1 <= level <= n_levels:
-            raise ValueError(f"level must be in [1, {n_levels}] for this {n_levels}-level HLSL model, got {level!r}")
+        self.level = check_skill_level(level, n_levels)
         _check_compatible(env, self.model)
         cfg = hierarchy.config
-        self.level = int(level)
         self.skill_steps = (
             default_skill_steps(n_levels, cfg.chunk_length, cfg.n_chunks, self.level) if skill_steps is None
             else int(skill_steps)

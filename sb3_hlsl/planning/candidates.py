@@ -25,7 +25,7 @@ import torch
 
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.rollout import SkillStack
-from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, default_skill_steps
+from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, check_skill_level, default_skill_steps
 
 __all__ = ["Candidates", "PrimitiveCandidates", "SkillCandidates"]
 
@@ -100,11 +100,9 @@ class SkillCandidates:
         if not isinstance(hierarchy, SkillHierarchy):
             raise TypeError(f"hierarchy must be a SkillHierarchy (model.hierarchy), got {type(hierarchy).__name__}")
         n_levels = hierarchy.n_levels
-        if isinstance(level, bool) or not isinstance(level, int | np.integer) or not 1 <= level <= n_levels:
-            raise ValueError(f"level must be in [1, {n_levels}] for this {n_levels}-level HLSL model, got {level!r}")
         cfg = hierarchy.config
         self.hierarchy = hierarchy
-        self.level = int(level)
+        self.level = check_skill_level(level, n_levels)
         self.steps = default_skill_steps(n_levels, cfg.chunk_length, cfg.n_chunks, self.level) if steps is None \
             else int(steps)
         if self.steps < 1:

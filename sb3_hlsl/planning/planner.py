@@ -57,6 +57,7 @@ class PlannerEvaluation:
     :param lengths: primitive steps of each episode.
     :param decisions: decisions made in all episodes.
     :param seconds: wall time of all episodes.
+    :param chosen: per episode, the candidate index of each decision.
     """
 
     returns: list[float]
@@ -170,11 +171,14 @@ class SkillPlanner:
         return self._sims[n]
 
     # ------------------------------------------------------------------ search
-    def _simulate(self, states: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _simulate(
+        self, states: np.ndarray, index: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Run candidate ``index[i]`` from ``states[i]`` for one decision, all rows at once.
 
-        Returns ``(score (m,), end states (m, S), open (m,))``: ``open`` is True where the copy is
-        still up and short of the goal, so a further decision can follow from its end state.
+        Returns ``(score (m,), reward (m,), end states (m, S), open (m,))``: ``reward`` is what the
+        decision gathered (the score without the value), ``open`` is True where the copy is still
+        up and short of the goal, so a further decision can follow from its end state.
         """
         b = states.shape[0]
         sim = self._simulator(b)
@@ -203,14 +207,14 @@ class SkillPlanner:
         if task.value is not None and alive.any():
             score[alive] += task.value(end[alive])
         score[fallen] = FALL_SCORE + steps[fallen]
-        return score, end, alive
+        return score, reward, end, alive
 
     def scores(self, states: np.ndarray) -> np.ndarray:
         """Score every candidate from every state: (n, S) -> (n, K) (see :mod:`~sb3_hlsl.planning.task`).
 
         With ``lookahead=2`` the ``beam`` best first decisions of each state are scored again as
-        their reward plus the best second decision from where they end (the others keep their
-        one-decision score minus a margin that ranks them below every re-scored one).
+        their reward plus the best second decision from where they end; the others score -inf,
+        so only re-scored decisions can be chosen.
         """
         s = np.asarray(states, dtype=np.float64)
         if s.ndim == 1:
@@ -218,20 +222,17 @@ class SkillPlanner:
         if s.ndim != 2 or not np.isfinite(s).all():
             raise ValueError(f"states must be a finite (n, S) array, got shape {np.shape(states)}")
         k, n = self.candidates.size, s.shape[0]
-        first, end, open_ = self._simulate(np.repeat(s, k, axis=0), np.tile(np.arange(k), n))
+        first, reward, end, open_ = self._simulate(np.repeat(s, k, axis=0), np.tile(np.arange(k), n))
         score = first.reshape(n, k)
         if self.lookahead == 1:
             return score
         beam = min(self.beam, k)
         top = np.argsort(-score, axis=1, kind="stable")[:, :beam]  # (n, beam) first decisions to look past
         rows = (np.arange(n)[:, None] * k + top).reshape(-1)  # their rows in the first simulation
-        value = self.task.value
-        # the reward the first decision gathered, without the value added at its end
-        gathered = first[rows] - (value(end[rows]) if value is not None else 0.0)
-        gathered = np.where(open_[rows], gathered, first[rows])
-        second, _, _ = self._simulate(np.repeat(end[rows], k, axis=0), np.tile(np.arange(k), n * beam))
+        second = self._simulate(np.repeat(end[rows], k, axis=0), np.tile(np.arange(k), n * beam))[0]
         best_second = second.reshape(n * beam, k).max(axis=1)
-        total = np.where(open_[rows], gathered + best_second, first[rows]).reshape(n, beam)
+        # an open first decision: what it gathered plus the best second; a fall or the goal: its own score
+        total = np.where(open_[rows], reward[rows] + best_second, first[rows]).reshape(n, beam)
         deep = np.full((n, k), -np.inf)
         np.put_along_axis(deep, top, total, axis=1)
         return deep
@@ -310,6 +311,7 @@ class SkillPlanner:
 
         Each decision reads the env's exact state (``unwrapped.get_state()``), scores every candidate
         in the simulator and runs the best on the env itself; the return is the env's.
+        ``max_steps`` ends an episode early after that many primitive steps (None: the env decides).
         """
         if not isinstance(n_episodes, int | np.integer) or n_episodes < 1:
             raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
