@@ -19,6 +19,7 @@ difference in distribution over seeds (``compare_quality.py``), not in any one r
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -92,6 +93,7 @@ def adam_errors(model, steps: int = 200) -> dict[str, float]:  # type: ignore[no
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     torch.set_num_threads(1)
     built = lstm.cpp_extension() is not None
     backends = BACKENDS if built else BACKENDS[:2]

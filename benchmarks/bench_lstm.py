@@ -13,6 +13,7 @@ Both parts alternate the backends inside one loop, so machine noise hits them al
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import sys
 import time
@@ -69,6 +70,7 @@ def vae_step(model, level, data, optimizer, params, gen) -> None:  # type: ignor
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter).parse_args()
     torch.set_num_threads(1)
     built = lstm.cpp_extension() is not None
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, C++ extension "

@@ -2,8 +2,8 @@
 
 ::
 
-    python benchmarks/bench_seeds.py --seeds 0 1 2 3 --workers 2 --out /tmp/bench_seeds \\
-        --json benchmarks/results/seeds_process.json
+    python benchmarks/bench_seeds.py --seeds 0 1 2 3 --workers 2 --out runs/bench_seeds \\
+        --json benchmarks/results/seeds/process_4seeds_2workers.json
     python benchmarks/bench_seeds.py ... --backend ray
 
 It runs exactly ``train_seeds("CartPole-mod", seeds, out, backend=..., workers=...)`` with every
@@ -37,7 +37,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--backend", choices=("process", "ray"), default="process")
-    parser.add_argument("--out", default="/tmp/bench_seeds")
+    parser.add_argument("--out", default="runs/bench_seeds", help="the sweep's folder (default %(default)s)")
     parser.add_argument("--schedule", default="default")
     parser.add_argument("--single-wall", type=float, default=None,
                         help="seconds one seed takes alone on this machine (for the speed-up)")

@@ -9,7 +9,7 @@ from sb3_hlsl.hlsl import HLSL, HLSLPolicy, MlpPolicy, TrainingDivergedError
 from sb3_hlsl.hyperparams import skill_agent_kwargs
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.runs import Leaderboard, RunSpec, SeedRecord, train_seeds
-from sb3_hlsl.training.schedule import Phase, build_schedule, default_schedule, quick_schedule
+from sb3_hlsl.training.schedule import Phase, ScheduleConfig, build_schedule, default_schedule, quick_schedule
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.version import __version__
 from sb3_hlsl.wrappers import SkillWrapper
@@ -25,6 +25,7 @@ __all__ = [
     "MlpPolicy",
     "Phase",
     "RunSpec",
+    "ScheduleConfig",
     "SeedRecord",
     "SkillHierarchy",
     "SkillWrapper",

@@ -3,7 +3,8 @@
 ::
 
     sb3-hlsl train  [--env CartPole-mod] [--seed 0] [--out runs/NAME] [--levels 3]
-                    [--schedule default|quick] [--resume] [--force] [--no-progress]
+                    [--schedule default|quick] [--set FIELD=VALUE ...] [--extension NAME ...]
+                    [--resume] [--force] [--no-progress]
     sb3-hlsl train  --seeds 0 1 2 3 [--workers N] [--backend process|ray] [--ray-address ADDR]
                     [--select METRIC] [--out runs/NAME] [--resume] [--force] ...
     sb3-hlsl report MODEL.zip [--out DIR] [--grid 20] [--env ID]
@@ -11,9 +12,11 @@
 
 ``train`` is the main job: a run folder holds everything about one run (``run.json`` with its
 settings, ``tb/`` TensorBoard logs, ``checkpoints/`` after every phase, ``model.zip``, and the
-report), so a run is resumable and inspectable from its folder alone. Runs take hours with the
-default schedule, so interrupting (Ctrl-C) is normal: HLSL saves ``checkpoints/interrupted.zip``
-and ``train --resume`` continues from it (or from the last phase checkpoint). ``train --seeds``
+report), so a run is resumable and inspectable from its folder alone. A run of the default
+schedule takes about 6-8 minutes on one core (the quick schedule well under one); an interrupt
+(Ctrl-C) saves ``checkpoints/interrupted.zip`` and ``train --resume`` continues from it (or from
+the last phase checkpoint). ``--set field=value`` sets any setting, schedule knob or extension
+field (:mod:`sb3_hlsl.runs.overrides`). ``train --seeds``
 trains one such folder per seed in parallel (:mod:`sb3_hlsl.runs.sweep`) and ranks them.
 
 Errors a user can cause (unknown env, wrong model file, a missing level, an existing run folder)
@@ -36,6 +39,8 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from sb3_hlsl.evaluation.atlas import DEFAULT_ATLAS_POINTS
+from sb3_hlsl.extensions import EXTENSIONS
+from sb3_hlsl.extensions.base import field_names
 from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.runs.folder import (
     CHECKPOINTS,
@@ -137,6 +142,16 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--max-retries", type=int, default=2,
                        help="Ray backend: times a seed whose worker died is retried from its latest checkpoint "
                        "(default %(default)s)")
+    settings = train.add_argument_group(
+        "settings and extensions (every sweep of the docs runs from here)",
+        "--set takes a field of HierarchyConfig or TrainSettings (--set batch_size=16), of the schedule "
+        "(--set schedule.n_cycles=2) or of an extension, which the run then uses (--set free_bits.nats=1.0). "
+        "Extensions: " + ", ".join(f"{name} ({', '.join(field_names(cls))})" for name, cls in sorted(EXTENSIONS.items()))
+        + ". Values are JSON (16, 1e-3, true, null, [4, 7]); the dataclasses check them.")
+    settings.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+                          help="one setting; repeat for more, e.g. --set free_bits.nats=1.0 --set free_bits.top_level=2")
+    settings.add_argument("--extension", action="append", default=[], metavar="NAME", dest="extensions",
+                          help="use an extension with its default fields, e.g. --extension composition_guard")
     adv = train.add_argument_group("advanced (small values make fast smoke runs)")
     adv.add_argument("--grid-points", type=_positive, default=None,
                      help=f"training grid points per latent dimension (default {TrainSettings().grid_points_per_dim}; "
@@ -290,8 +305,16 @@ def _progress_available() -> bool:
 
 
 def _run_spec(args: argparse.Namespace, env_id: str, seed: int) -> RunSpec:
-    return RunSpec(env_id=env_id, seed=seed, n_levels=args.levels, schedule=args.schedule,
-                   grid_points=args.grid_points, report=not args.no_report or bool(args.seeds),
+    from sb3_hlsl.runs.overrides import OverrideError, apply_overrides
+
+    base: dict[str, Any] = {"n_levels": args.levels, "schedule": args.schedule}
+    if args.grid_points is not None:
+        base["grid_points_per_dim"] = args.grid_points
+    try:
+        hlsl_kwargs = apply_overrides(base, args.overrides, args.extensions)
+    except OverrideError as err:
+        raise CLIError(str(err)) from None
+    return RunSpec(env_id=env_id, seed=seed, hlsl_kwargs=hlsl_kwargs, report=not args.no_report or bool(args.seeds),
                    images=not args.no_report, report_grid=args.report_grid, atlas_grid=args.atlas_grid)
 
 

@@ -3,7 +3,7 @@
 One wrapper step = "run skill z of level L": the frozen level-L policy acts on the inner env for
 the level's natural horizon (level 1: 7 steps, level 2: 49, level 3: 490 with the default
 hierarchy), re-selecting its sub-skills every N_l steps exactly as in HLSL's training rollouts
-(:class:`~sb3_hlsl.sampling.rollout.SkillStack`, the same code as ``rollout`` and ``HLSL.predict``).
+(:class:`~sb3_hlsl.model.skill_stack.SkillStack`, the same code as ``rollout`` and ``HLSL.predict``).
 Level 2 is held for 49 steps, not its 70-step training horizon, because 49 is how long a level-3
 skill holds a level-2 skill; the top level runs its full horizon. ``skill_steps`` overrides both.
 
@@ -47,12 +47,10 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_hlsl.sampling.rollout import SkillStack
+from sb3_hlsl.model.latent import DEFAULT_LATENT_SCALE
+from sb3_hlsl.model.skill_stack import SkillStack
 
 __all__ = ["DEFAULT_LATENT_SCALE", "PrimitiveStepBudget", "SkillWrapper", "check_skill_level", "default_skill_steps"]
-
-#: the standard normal's 99th percentile: the skill grid spans [-2.326, 2.326]^d
-DEFAULT_LATENT_SCALE = 2.3263478740408408
 
 
 def check_skill_level(level: Any, n_levels: int) -> int:

@@ -14,7 +14,7 @@ from conftest import ONE_ITERATION_SCHEDULE, TINY, assert_same_weights, policy_w
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_hlsl import HLSL, HierarchyConfig, TrainSettings
-from sb3_hlsl.hlsl.hlsl import HIERARCHY_FIELDS, SETTINGS_FIELDS
+from sb3_hlsl.hlsl.config import HIERARCHY_FIELDS, SETTINGS_FIELDS
 from sb3_hlsl.model import lstm
 from sb3_hlsl.training.schedule import QUICK_SETTINGS
 

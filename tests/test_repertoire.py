@@ -1,16 +1,18 @@
-"""Skill-repertoire metrics (issue 12): the estimators on hand-made trajectories with known answers, then the probe."""
+"""Skill-repertoire metrics: the estimators on hand-made trajectories with known answers, then the probe."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from sb3_hlsl.envs import EnvDescriptor, env_descriptor
-from sb3_hlsl.evaluation.repertoire import (
+from sb3_hlsl.evaluation import repertoire, repertoire_stats
+from sb3_hlsl.evaluation.repertoire import ProbeConfig, RepertoireMetrics, repertoire_metrics
+from sb3_hlsl.evaluation.repertoire_stats import (
     BEHAVIOUR_FEATURES,
-    RepertoireMetrics,
     behaviour_features,
     chained_episode_lengths,
     consistency,
@@ -20,7 +22,6 @@ from sb3_hlsl.evaluation.repertoire import (
     hold_still_share,
     mutual_information,
     n_eff,
-    repertoire_metrics,
 )
 
 N_STARTS = 40
@@ -202,7 +203,7 @@ def test_chained_episode_lengths_stop_at_the_first_fall_and_the_limit():
 @pytest.mark.parametrize("level", [1, 2, 3])
 def test_repertoire_metrics_of_a_tiny_trained_model(trained_model, level):
     hierarchy = trained_model.hierarchy
-    m = repertoire_metrics(hierarchy, level, n_points=2, n_starts=4, still_points=3)
+    m = repertoire_metrics(hierarchy, level, config=ProbeConfig(n_points=2, n_starts=4, still_points=3))
     assert isinstance(m, RepertoireMetrics)
     assert m.level == level and m.horizon == hierarchy.horizon(level)
     assert m.n_skills_probed == 4 and m.n_starts == 4
@@ -211,9 +212,10 @@ def test_repertoire_metrics_of_a_tiny_trained_model(trained_model, level):
     assert 0.0 <= m.survival_reset <= 1.0
     assert m.survival_warm is None or 0.0 <= m.survival_warm <= 1.0
     assert m.chain_steps == 1000 and m.chain_length is not None and 1.0 <= m.chain_length <= 1000.0
-    capped = repertoire_metrics(hierarchy, level, n_points=2, n_starts=2, still_points=1, chains=8, chain_steps=1)
+    small = ProbeConfig(n_points=2, n_starts=2, still_points=1)
+    capped = repertoire_metrics(hierarchy, level, config=dataclasses.replace(small, chains=8, chain_steps=1))
     assert capped.chain_length == 1.0  # the first step from reset never falls: every episode is cut at the limit
-    assert repertoire_metrics(hierarchy, level, n_points=2, n_starts=2, still_points=1, chains=0).chain_length is None
+    assert repertoire_metrics(hierarchy, level, config=dataclasses.replace(small, chains=0)).chain_length is None
     assert len(m.mu_var) == len(m.sigma_mean) == len(m.decoder_sensitivity) == 2
     assert all(v >= 0.0 and math.isfinite(v) for v in m.mu_var + m.decoder_sensitivity)
     assert all(s > 0.0 and math.isfinite(s) for s in m.sigma_mean)
@@ -230,9 +232,50 @@ def test_repertoire_metrics_of_a_tiny_trained_model(trained_model, level):
 
 
 def test_repertoire_metrics_leave_out_what_the_descriptor_does_not_declare(trained_model):
-    m = repertoire_metrics(trained_model.hierarchy, 2, n_points=2, n_starts=3, still_points=2,
-                           descriptor=EnvDescriptor((1, 2, 3)))
+    config = ProbeConfig(n_points=2, n_starts=3, still_points=2, descriptor=EnvDescriptor((1, 2, 3)))
+    m = repertoire_metrics(trained_model.hierarchy, 2, config=config)
     assert m.consistency is None and m.travel_spread is None
     assert m.hold_still_best is None and m.cruise_best is None
     assert 1.0 - 1e-9 <= m.n_eff <= 4.0 + 1e-9  # from the generic per-dimension features
     assert "cruise_+1.0" not in m.to_dict() and "consistency" not in m.to_dict()
+
+
+# ------------------------------------------------------------------ the probe's config
+def test_probe_config_defaults_and_normalisation():
+    config = ProbeConfig()
+    assert (config.n_points, config.n_starts, config.still_points, config.still_starts) == (4, 40, 9, 8)
+    assert config.chain_steps == repertoire.CHAIN_STEPS and config.cruise_skip is None
+    listed = ProbeConfig(cruise_targets=[0, np.float32(1.5)], n_points=np.int64(3))
+    assert listed.cruise_targets == (0.0, 1.5) and type(listed.n_points) is int
+    assert hash(listed) == hash(ProbeConfig(cruise_targets=(0.0, 1.5), n_points=3))  # frozen, normalised
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        config.n_points = 2  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("n_starts", 1, "n_starts must be an integer >= 2"),
+        ("n_points", 0, "n_points must be an integer >= 1"),
+        ("still_starts", 2.0, "still_starts must be an integer"),
+        ("chains", -1, "chains must be an integer >= 0"),
+        ("chain_steps", True, "chain_steps must be an integer"),
+        ("seed", -3, "seed must be an integer >= 0"),
+        ("latent_scale", 0.0, "latent_scale must be a finite number > 0"),
+        ("sensitivity_step", math.inf, "sensitivity_step must be a finite number > 0"),
+        ("cruise_skip", -1, "cruise_skip must be an integer >= 0"),
+        ("cruise_targets", (1.0, math.nan), "cruise_targets must be finite"),
+        ("cruise_targets", 1.0, "cruise_targets must be a sequence"),
+        ("descriptor", "CartPole-mod", "descriptor must be an EnvDescriptor"),
+    ],
+)
+def test_probe_config_rejects_bad_fields(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        ProbeConfig(**{field: value})
+
+
+def test_the_estimators_stay_importable_from_the_probe_module():
+    for name in repertoire_stats.__all__:
+        assert getattr(repertoire, name) is getattr(repertoire_stats, name) and name in repertoire.__all__
+    with pytest.raises(TypeError, match="ProbeConfig"):
+        repertoire_metrics(None, 1, config={"n_points": 2})  # type: ignore[arg-type]

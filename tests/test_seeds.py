@@ -18,7 +18,7 @@ from typing import Any
 import gymnasium as gym
 import pytest
 import torch
-from seed_helpers import AfterPhase
+from seed_helpers import WAIT_LIMIT, AfterPhase
 
 from sb3_hlsl import HLSL, train_seeds
 from sb3_hlsl.cli import main
@@ -86,17 +86,36 @@ def test_select_ranks_by_another_metric(tmp_path: pathlib.Path, capsys: pytest.C
 
 
 def _run_in_thread(**kwargs: Any) -> tuple[threading.Thread, list[Any]]:
+    """train_seeds(**kwargs) in a thread; the list gets its return value, or the exception it raised."""
     results: list[Any] = []
-    thread = threading.Thread(target=lambda: results.append(train_seeds(**kwargs)), daemon=True)
+
+    def sweep() -> None:
+        try:
+            results.append(train_seeds(**kwargs))
+        except BaseException as err:  # handed to the test by _sweep_result
+            results.append(err)
+
+    thread = threading.Thread(target=sweep, daemon=True)
     thread.start()
     return thread, results
 
 
-def _wait_for(path: pathlib.Path, timeout: float = 240.0) -> None:
-    deadline = time.monotonic() + timeout
+def _wait_for_flag(path: pathlib.Path, thread: threading.Thread, what: str) -> int:
+    """Wait for AfterPhase's flag file (written once the phase's checkpoint is saved); the pid in it."""
+    deadline = time.monotonic() + WAIT_LIMIT
     while not path.exists():
-        assert time.monotonic() < deadline, f"{path} did not appear within {timeout} s"
-        time.sleep(0.2)
+        assert thread.is_alive(), f"the sweep ended before {what}"
+        assert time.monotonic() < deadline, f"{what} did not happen within {WAIT_LIMIT:.0f} s (no {path.name})"
+        thread.join(timeout=0.05)  # returns at once if the sweep ends
+    return int(path.read_text())
+
+
+def _sweep_result(thread: threading.Thread, results: list[Any], what: str) -> Any:
+    thread.join(timeout=WAIT_LIMIT)
+    assert not thread.is_alive(), f"the sweep did not finish within {WAIT_LIMIT:.0f} s of {what}"
+    if isinstance(results[0], BaseException):
+        raise results[0]
+    return results[0]
 
 
 def test_killed_worker_fails_alone_and_resume_continues_it(tmp_path: pathlib.Path):
@@ -105,12 +124,9 @@ def test_killed_worker_fails_alone_and_resume_continues_it(tmp_path: pathlib.Pat
     pause = AfterPhase(seed=0, phase=1, flag_dir=str(flags))
     thread, results = _run_in_thread(env="CartPole-mod", seeds=[0, 1], out=out, workers=2, callback=pause,
                                      load_best=False, **TINY_SWEEP)
-    _wait_for(flags / "seed0.pid")
-    time.sleep(0.5)  # the pid file is written after the phase's checkpoint
-    os.kill(int((flags / "seed0.pid").read_text()), signal.SIGKILL)
-    thread.join(timeout=300)
-    assert not thread.is_alive()
-    board, _ = results[0]
+    pid = _wait_for_flag(flags / "seed0.pid", thread, "seed 0's phase 1 ended")  # its checkpoint is saved
+    os.kill(pid, signal.SIGKILL)
+    board, _ = _sweep_result(thread, results, "the kill")
     by_seed = {r.seed: r for r in board}
     assert by_seed[1].status == "done" and board.best is not None and board.best.seed == 1
     assert by_seed[0].status == "failed" and "SIGKILL" in by_seed[0].error
@@ -150,8 +166,7 @@ def test_a_ctrl_c_while_a_pipe_message_is_read_waits_for_the_whole_message():
     writer.send(("progress", {"phase": 1}))
     got = []
     with pytest.raises(KeyboardInterrupt), _interrupt_after():
-        os.kill(os.getpid(), signal.SIGINT)  # arrives before the read
-        time.sleep(0.05)
+        signal.raise_signal(signal.SIGINT)  # its handler has run when this returns: before the read
         got.append(reader.recv())
     assert got == [("progress", {"phase": 1})]  # read whole first, interrupted after
     writer.send("next")
@@ -163,7 +178,7 @@ def test_a_ctrl_c_while_a_pipe_message_is_read_waits_for_the_whole_message():
 def test_ctrl_c_stops_every_worker_with_resumable_checkpoints(tmp_path: pathlib.Path):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
-    interrupt = AfterPhase(seed=0, phase=1, flag_dir=str(flags), action="interrupt_driver", others_sleep=1.0)
+    interrupt = AfterPhase(seed=0, phase=1, flag_dir=str(flags), action="interrupt_driver", hold=(1,))
     with pytest.raises(KeyboardInterrupt):
         train_seeds("CartPole-mod", [0, 1], out, workers=2, callback=interrupt, **TINY_SWEEP)
     saved_at = {}
@@ -235,12 +250,9 @@ def test_ray_retry_resumes_a_killed_seed_from_its_checkpoint(tmp_path: pathlib.P
     pause = AfterPhase(seed=0, phase=1, flag_dir=str(flags))
     thread, results = _run_in_thread(env="CartPole-mod", seeds=[0, 1], out=out, backend="ray", callback=pause,
                                      max_retries=1, **TINY_SWEEP)
-    _wait_for(flags / "seed0.pid")
-    time.sleep(1.0)  # the phase's checkpoint reaches the store before the callback runs
-    os.kill(int((flags / "seed0.pid").read_text()), signal.SIGKILL)
-    thread.join(timeout=300)
-    assert not thread.is_alive()
-    board, best = results[0]
+    pid = _wait_for_flag(flags / "seed0.pid", thread, "seed 0's phase 1 ended")  # its checkpoint is in the store
+    os.kill(pid, signal.SIGKILL)
+    board, best = _sweep_result(thread, results, "the kill")
     result = _result(out, 0)
     assert result["status"] == "done" and result["start_phase"] == 2 and result["phases_run"] == N_PHASES - 2
     _check_sweep(out, [0, 1], board, best)
@@ -312,7 +324,7 @@ def test_train_seeds_refuses_an_env_object(tmp_path: pathlib.Path):
 def test_ray_ctrl_c_cancels_the_seeds_with_resumable_checkpoints(tmp_path: pathlib.Path, local_ray: Any):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
-    interrupt = AfterPhase(seed=0, phase=1, flag_dir=str(flags), action="interrupt_driver", others_sleep=1.0,
+    interrupt = AfterPhase(seed=0, phase=1, flag_dir=str(flags), action="interrupt_driver", hold=(1,),
                            driver_pid=os.getpid())
     with pytest.raises(KeyboardInterrupt):
         train_seeds("CartPole-mod", [0, 1], out, backend="ray", callback=interrupt, **TINY_SWEEP)
@@ -358,7 +370,7 @@ def test_unguarded_script_fails_its_seeds_and_keeps_the_folder(tmp_path: pathlib
         "                       load_best=False, images=False, schedule='quick')\n"
         "print('STATUSES', [r.status for r in board])\n"
     )
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=WAIT_LIMIT)
     assert 'put the call under `if __name__ == "__main__":`' in done.stderr
     assert "STATUSES ['failed', 'failed']" in done.stdout
     for seed in (0, 1):

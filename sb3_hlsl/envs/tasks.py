@@ -218,8 +218,8 @@ class TargetSpeedTask(_InBandTask, gym.utils.RecordConstructorArgs):
 class PositionHoldTask(_InBandTask, gym.utils.RecordConstructorArgs):
     """Shaped position hold: reward ``exp(-0.5 ((x - x*) / width)^2)`` per step with the pole upright.
 
-    Why this task: it asks for the two things a downstream agent most needs from a skill vocabulary
-    and that no level of HLSL offered at first (issue 12): move a set distance, then hold still.
+    Why this task: it asks for the two things a downstream agent most needs from a skill vocabulary:
+    move a set distance, then hold still.
     The Gaussian is wide enough (1 m) that the first metre towards the goal already pays, and an
     agent that only balances in place earns almost nothing; the upright gate (``|theta| <= 0.2``)
     means a wobbling drift across the goal scores less than holding there.

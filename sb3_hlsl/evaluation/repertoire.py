@@ -1,38 +1,25 @@
-"""Skill-repertoire metrics: is a level's skill set worth acting with? (issue 12, "Metrics")
+"""The skill-repertoire probe: roll a model's skills out and measure whether a level's skill set is worth acting with.
 
 :mod:`sb3_hlsl.training.diagnostics` says whether a level's grid skills survive and how far they
 move the cart, one rollout per skill from reset. That cannot tell a rich repertoire from a thin one:
 a level whose 16 skills are 2 behaviours with start-state noise on top, or whose second latent
-dimension is dead, scores just as well. The measures here (defined in issue 12, with the
-measurements of the seed-0 model they reproduce) ask what a downstream agent needs:
+dimension is dead, scores just as well. :func:`repertoire_metrics` measures what a downstream agent
+needs (:class:`RepertoireMetrics`): distinguishable skills (N_eff), the use of every latent
+dimension by the encoder and by the decoder, survival from reset and from *warm* states (where
+another skill of the level left the cart, as chaining skills through ``SkillWrapper`` asks of
+them), the length of episodes of chained random skills, consistency across start states,
+steadiness and travel spread.
 
-* **N_eff**: how many skills can be told apart by their behaviour, each run from many start states
-  (:func:`n_eff`), with its chance level;
-* **dimension usage**: does each latent dimension carry information for the encoder
-  (:func:`dimension_usage`: posterior-mean variance, mean sigma) and change what the decoder does
-  (decoder sensitivity)?
-* **survival** from random reset states and from *warm* states, where another skill of the same level
-  left the cart (what chaining skills through ``SkillWrapper`` asks of them);
-* **composability**: how long an episode lasts when uniformly random skills of the level are chained,
-  each from where the last one left the cart, as ``SkillWrapper``'s random policy does
-  (:func:`chained_episode_lengths`);
-* **consistency**: does a skill's outcome depend more on z than on where it started
-  (:func:`consistency`)?
-* **steadiness**: is there a skill that holds still (:func:`hold_still_share`) or cruises at a set
-  speed (:func:`cruise_share`)?
-* **travel spread** across skills.
-
-The estimators are pure NumPy functions of trajectory arrays, so they are tested against hand-made
-trajectories with known answers. :func:`repertoire_metrics` runs a model and feeds them; it rolls
-every skill out in ONE batch env (two rollouts: from reset, then from warm states), so the full set
-for one level costs seconds.
+It rolls every skill out in ONE batch env (two rollouts: from reset, then from warm states) and
+hands the trajectories to the pure estimators of :mod:`sb3_hlsl.evaluation.repertoire_stats`
+(re-exported here). :class:`ProbeConfig` holds its sizes, seed and options.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
@@ -42,22 +29,42 @@ from torch import Tensor
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.batch import make_batch_env
 from sb3_hlsl.envs.descriptor import EnvDescriptor, EnvFactory, env_descriptor
+from sb3_hlsl.evaluation.repertoire_stats import (
+    BEHAVIOUR_FEATURES,
+    CRUISE_SKIP,
+    MI_BIAS_CORRECTION,
+    behaviour_features,
+    chained_episode_lengths,
+    consistency,
+    cruise_share,
+    dimension_usage,
+    generic_features,
+    held_out_predictions,
+    hold_still_share,
+    mutual_information,
+    n_eff,
+)
 from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.model.latent import DEFAULT_LATENT_SCALE
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
 from sb3_hlsl.training.diagnostics import grid_posteriors
-from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE
 
+# the probe, and the estimators of sb3_hlsl.evaluation.repertoire_stats (re-exported: importable from here)
 __all__ = [
     "BEHAVIOUR_FEATURES",
+    "CHAIN_STEPS",
+    "CRUISE_SKIP",
     "MI_BIAS_CORRECTION",
+    "ProbeConfig",
     "RepertoireMetrics",
     "behaviour_features",
     "chained_episode_lengths",
     "consistency",
     "cruise_share",
     "dimension_usage",
+    "generic_features",
     "held_out_predictions",
     "hold_still_share",
     "mutual_information",
@@ -65,456 +72,93 @@ __all__ = [
     "repertoire_metrics",
 ]
 
-#: names of the columns of :func:`behaviour_features`, in order
-BEHAVIOUR_FEATURES: tuple[str, ...] = (
-    "travel",
-    "mean_velocity",
-    "late_velocity",
-    "velocity_sd",
-    "mean_angle",
-    "mean_abs_angle",
-    "max_abs_angle",
-    "survived_fraction",
-)
-
 #: CartPole-mod's episode: the primitive steps a chain of skills is measured over (composability)
 CHAIN_STEPS = 1000
 
-#: steps skipped before the cruise share counts (the level-3 sub-skill period, 7 * 7: time to get up to speed)
-CRUISE_SKIP = 49
+
+def _check_int(name: str, value: object, minimum: int) -> int:
+    """``value`` as an int if it is an integer (not a bool) >= ``minimum``, else a ValueError naming the field."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"ProbeConfig.{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
-# ---------------------------------------------------------------------------------------------- helpers
-def _steps(lengths: np.ndarray | Sequence[int], n_traj: int, t_max: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(lengths (N,) int64, valid (N, T) bool)``: the valid-step mask of padded trajectories."""
-    lengths = np.asarray(lengths).astype(np.int64).reshape(-1)
-    if lengths.shape != (n_traj,):
-        raise ValueError(f"lengths must have shape ({n_traj},) (one per trajectory), got {lengths.shape}")
-    if lengths.size and (lengths.min() < 0 or lengths.max() > t_max):
-        raise ValueError(f"lengths must lie in 0..{t_max} (the step axis), got {lengths.min()}..{lengths.max()}")
-    valid = np.arange(t_max)[None, :] < lengths[:, None]  # (N, T)
-    return lengths, valid
+def _check_positive(name: str, value: object) -> float:
+    """``value`` as a float if it is a finite number > 0, else a ValueError naming the field."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"ProbeConfig.{name} must be a finite number > 0, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"ProbeConfig.{name} must be a finite number > 0, got {value!r}")
+    return float(value)
 
 
-def _as_steps(name: str, values: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
-    """A (N, T) float64 array of per-step values."""
-    arr = np.asarray(values, dtype=np.float64)
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must have shape (n_traj, T), got {arr.shape}")
-    return arr
+@dataclass(frozen=True)
+class ProbeConfig:
+    """What :func:`repertoire_metrics` rolls out and how: the sizes of its skill sets, its seed and its options.
 
+    The defaults are what ``sb3-hlsl report``, TensorBoard logging and the repertoire benchmark use.
+    Fields are checked (and integers / floats normalised) when the config is built.
 
-def _denominator(lengths: np.ndarray, horizon: int | None, skip: int = 0) -> np.ndarray:
-    """Steps a share is taken over: the valid steps after ``skip``, or the horizon's (falls count as misses)."""
-    if horizon is None:
-        return np.maximum(lengths - skip, 0).astype(np.float64)
-    if lengths.size and horizon < lengths.max():
-        raise ValueError(f"horizon {horizon} is shorter than the longest trajectory ({lengths.max()} steps)")
-    return np.full(lengths.shape, max(horizon - skip, 0), dtype=np.float64)
-
-
-def _share(hits: np.ndarray, denominator: np.ndarray) -> np.ndarray:
-    """``hits.sum(1) / denominator``, 0 where the denominator is 0."""
-    counts = hits.sum(axis=1).astype(np.float64)  # (N,)
-    return np.divide(counts, denominator, out=np.zeros_like(counts), where=denominator > 0)
-
-
-# ---------------------------------------------------------------------------------------------- steadiness
-def hold_still_share(
-    x_dot: np.ndarray,
-    theta: np.ndarray,
-    lengths: np.ndarray,
-    x_dot_band: float = 0.3,
-    theta_band: float = 0.2,
-    horizon: int | None = None,
-) -> np.ndarray:
-    """Per trajectory, the share of its steps in the "hold still" band: ``|x_dot| < 0.3`` and ``|theta| < 0.2``.
-
-    The band of issue 12: a skill that balances in place (a downstream agent's "stop" action) keeps
-    the cart slow and the pole near upright. Both inequalities are strict.
-
-    :param x_dot: (n_traj, T) cart velocity per step (m/s); steps at or after ``lengths`` are padding.
-    :param theta: (n_traj, T) pole angle per step (rad).
-    :param lengths: (n_traj,) valid steps per trajectory; padding is never counted.
-    :param x_dot_band: speed below which the cart counts as still.
-    :param theta_band: pole angle below which the pole counts as upright.
-    :param horizon: None: the share of the trajectory's own valid steps (a trajectory parked in the band
-        gives exactly 1.0, whatever its length). An int: the share of ``horizon`` steps, so the steps a
-        skill never ran because it fell count as outside the band; a skill cannot score by falling
-        early. :func:`repertoire_metrics` passes the level's horizon.
-    :returns: (n_traj,) float64 shares in [0, 1]; 0 for a trajectory without steps.
+    :param n_points: probe grid points per latent dimension: ``n_points ** latent_dim`` probe skills
+        on the percentile grid (:func:`~sb3_hlsl.sampling.selection.latent_grid`); >= 1.
+    :param n_starts: random reset states each probe skill runs from; >= 2, since N_eff is
+        cross-validated across them.
+    :param still_points: points per dimension of the still grid, a grid of ``SkillWrapper``'s action
+        box ``[-1, 1]^latent_dim`` whose skills are scored for holding still and cruising; >= 1.
+    :param still_starts: reset states each still-grid skill runs from; >= 1.
+    :param seed: seeds the reset states, the warm-up and chained skills, the visited-state sample and
+        the N_eff folds; an integer >= 0.
+    :param latent_scale: ``z = latent_scale * a`` for an action ``a`` of the wrapper's box, for the
+        warm-up, still-grid and chained skills (``SkillWrapper``'s default by default); > 0.
+    :param cruise_targets: speeds (m/s, signed: + is to the right) of the cruise shares; each finite.
+    :param cruise_skip: steps at the start of a skill the cruise share does not count; None: 49
+        (``CRUISE_SKIP``) where the horizon is longer, else half the horizon; else >= 0.
+    :param descriptor: where position, velocity and angle live in the observation; None: the env's own
+        (:func:`~sb3_hlsl.envs.descriptor.env_descriptor`).
+    :param sensitivity_states: at most this many states visited by the probe skills are used for the
+        decoder sensitivity; >= 1.
+    :param sensitivity_step: the half step in z of the decoder sensitivity's central difference; > 0.
+    :param chains: episodes of chained random skills for ``chain_length``; 0: not measured.
+    :param chain_steps: the step limit of those episodes (CartPole-mod's episode, 1000); >= 1.
     """
-    x_dot, theta = _as_steps("x_dot", x_dot), _as_steps("theta", theta)
-    if theta.shape != x_dot.shape:
-        raise ValueError(f"x_dot and theta must have the same shape, got {x_dot.shape} and {theta.shape}")
-    lengths, valid = _steps(lengths, *x_dot.shape)
-    still = valid & (np.abs(x_dot) < x_dot_band) & (np.abs(theta) < theta_band)  # (N, T)
-    return _share(still, _denominator(lengths, horizon))
+
+    n_points: int = 4
+    n_starts: int = 40
+    still_points: int = 9
+    still_starts: int = 8
+    seed: int = 0
+    latent_scale: float = DEFAULT_LATENT_SCALE
+    cruise_targets: Sequence[float] = field(default=(-1.0, 1.0))
+    cruise_skip: int | None = None
+    descriptor: EnvDescriptor | None = None
+    sensitivity_states: int = 2048
+    sensitivity_step: float = 0.1
+    chains: int = 64
+    chain_steps: int = CHAIN_STEPS
+
+    def __post_init__(self) -> None:
+        minimum = {"n_points": 1, "n_starts": 2, "still_points": 1, "still_starts": 1, "seed": 0,
+                   "sensitivity_states": 1, "chains": 0, "chain_steps": 1}
+        for name, low in minimum.items():
+            object.__setattr__(self, name, _check_int(name, getattr(self, name), low))
+        for name in ("latent_scale", "sensitivity_step"):
+            object.__setattr__(self, name, _check_positive(name, getattr(self, name)))
+        if self.cruise_skip is not None:
+            object.__setattr__(self, "cruise_skip", _check_int("cruise_skip", self.cruise_skip, 0))
+        targets = self.cruise_targets
+        if isinstance(targets, str) or not isinstance(targets, Sequence | np.ndarray):
+            raise ValueError(f"ProbeConfig.cruise_targets must be a sequence of speeds, got {targets!r}")
+        values = []
+        for target in targets:
+            ok = not isinstance(target, bool) and isinstance(target, int | float | np.integer | np.floating)
+            if not (ok and math.isfinite(target)):
+                raise ValueError(f"ProbeConfig.cruise_targets must be finite speeds (m/s), got {targets!r}")
+            values.append(float(target))
+        object.__setattr__(self, "cruise_targets", tuple(values))
+        if self.descriptor is not None and not isinstance(self.descriptor, EnvDescriptor):
+            raise ValueError(f"ProbeConfig.descriptor must be an EnvDescriptor or None, got {self.descriptor!r}")
 
 
-def cruise_share(
-    x_dot: np.ndarray,
-    lengths: np.ndarray,
-    target: float,
-    band: float = 0.25,
-    skip: int = CRUISE_SKIP,
-    horizon: int | None = None,
-) -> np.ndarray:
-    """Per trajectory, the share of its steps after the first ``skip`` with ``|x_dot - target| <= band``.
-
-    A "cruise" skill holds a speed, which a downstream agent needs to get somewhere at a set pace.
-    The first ``skip`` steps (49, one level-3 sub-skill period) are left out: from rest the cart
-    needs time to reach the speed.
-
-    :param x_dot: (n_traj, T) cart velocity per step (m/s).
-    :param lengths: (n_traj,) valid steps; padding is never counted.
-    :param target: the speed (m/s), signed: +1 is to the right.
-    :param band: tolerance around ``target`` (inclusive).
-    :param skip: steps at the start that do not count.
-    :param horizon: None: the share of the valid steps after ``skip`` (0 if there is none). An int:
-        the share of the ``horizon - skip`` steps, so a fall counts against the skill (see
-        :func:`hold_still_share`).
-    :returns: (n_traj,) float64 shares in [0, 1].
-    """
-    if skip < 0:
-        raise ValueError(f"skip must be >= 0, got {skip}")
-    x_dot = _as_steps("x_dot", x_dot)
-    lengths, valid = _steps(lengths, *x_dot.shape)
-    counted = valid & (np.arange(x_dot.shape[1])[None, :] >= skip)  # (N, T)
-    hits = counted & (np.abs(x_dot - float(target)) <= band)
-    return _share(hits, _denominator(lengths, horizon, skip))
-
-
-# ---------------------------------------------------------------------------------------------- consistency
-def consistency(travel: np.ndarray, labels: np.ndarray) -> tuple[float, float, float]:
-    """``(ratio, within_sd, between_sd)``: how much a skill's outcome depends on its start state.
-
-    ``within_sd`` is the mean over skills of the standard deviation of the outcome (the cart's travel)
-    across that skill's start states; ``between_sd`` is the standard deviation of the per-skill mean
-    outcomes; ``ratio = within_sd / between_sd`` (inf when ``between_sd`` is 0: no skill differs from
-    another). Population SDs (ddof 0), as the notes' measurements. Lower is better: issue 12's goal
-    is ``ratio <= 1/3`` at level 3 (the seed-0 model has 13 m / 16 m = 0.8). A skill is only useful
-    as an action if what it does is set by z rather than by where it started.
-
-    :param travel: (n,) outcome per rollout (e.g. ``x_end - x_0``).
-    :param labels: (n,) skill of each rollout (any hashable integer labels).
-    """
-    travel = np.asarray(travel, dtype=np.float64).reshape(-1)
-    labels = np.asarray(labels).reshape(-1)
-    if travel.shape != labels.shape or travel.size == 0:
-        raise ValueError(f"travel and labels must be non-empty and of the same length, got {travel.shape}, "
-                         f"{labels.shape}")
-    _, index = np.unique(labels, return_inverse=True)
-    counts = np.bincount(index).astype(np.float64)  # (K,)
-    means = np.bincount(index, weights=travel) / counts  # (K,)
-    within = np.sqrt(np.bincount(index, weights=(travel - means[index]) ** 2) / counts)  # (K,)
-    within_sd, between_sd = float(within.mean()), float(means.std())
-    ratio = within_sd / between_sd if between_sd > 0 else math.inf
-    return float(ratio), within_sd, between_sd
-
-
-# ---------------------------------------------------------------------------------------------- features
-def chained_episode_lengths(segment_lengths: np.ndarray, segment_fell: np.ndarray, limit: int) -> np.ndarray:
-    """Episode lengths (primitive steps, at most ``limit``) of chains of skills: (n_chains,).
-
-    Row ``i`` of the inputs is one episode: skill ``k`` ran ``segment_lengths[i, k]`` steps and fell
-    if ``segment_fell[i, k]``. The episode is the segments up to the first fall, cut at ``limit`` (the
-    env's time limit): a fall after the limit does not count. Segments after a fall are ignored.
-
-    :param segment_lengths: (n_chains, n_segments) int steps of each chained skill.
-    :param segment_fell: (n_chains, n_segments) bool, the skill ended by falling.
-    :param limit: the episode's step limit (1000 for CartPole-mod).
-    """
-    lengths = np.asarray(segment_lengths, dtype=np.int64)
-    fell = np.asarray(segment_fell, dtype=bool)
-    if lengths.ndim != 2 or lengths.shape != fell.shape:
-        raise ValueError(f"segment_lengths and segment_fell must be (n_chains, n_segments), got "
-                         f"{lengths.shape} and {fell.shape}")
-    if limit < 1:
-        raise ValueError(f"limit must be >= 1, got {limit}")
-    # a segment counts while no EARLIER segment fell (the falling segment itself counts)
-    fell_before = np.cumsum(fell, axis=1) - fell > 0
-    return np.minimum(np.where(fell_before, 0, lengths).sum(axis=1), limit)
-
-
-def behaviour_features(
-    x: np.ndarray,
-    x_dot: np.ndarray,
-    theta: np.ndarray,
-    lengths: np.ndarray,
-    horizon: int | None = None,
-) -> np.ndarray:
-    """Per-trajectory behaviour features that :func:`n_eff` classifies skills on (columns: ``BEHAVIOUR_FEATURES``).
-
-    They describe what a downstream agent would notice about a skill, none of which the networks
-    see directly (x is hidden from them):
-
-    0. ``travel``: ``x`` at the last valid step minus ``x`` at the first (m);
-    1. ``mean_velocity``: mean ``x_dot`` over the valid steps (m/s);
-    2. ``late_velocity``: mean ``x_dot`` over the second half of the valid steps (the speed the skill
-       settles at, not its start-up);
-    3. ``velocity_sd``: SD of ``x_dot`` (a wobbling drift vs a steady speed);
-    4. ``mean_angle``: mean ``theta`` (leaning into a direction);
-    5. ``mean_abs_angle``: mean ``|theta|`` (how upright);
-    6. ``max_abs_angle``: largest ``|theta|`` (how close to falling);
-    7. ``survived_fraction``: ``length / horizon`` (when it falls, if it does).
-
-    :param x: (n_traj, T) cart position per step.
-    :param x_dot: (n_traj, T) cart velocity.
-    :param theta: (n_traj, T) pole angle.
-    :param lengths: (n_traj,) valid steps, each >= 1.
-    :param horizon: the length of a trajectory that never fails (default T).
-    :returns: (n_traj, 8) float64.
-    """
-    x, x_dot, theta = _as_steps("x", x), _as_steps("x_dot", x_dot), _as_steps("theta", theta)
-    if not x.shape == x_dot.shape == theta.shape:
-        raise ValueError(f"x, x_dot and theta must have the same shape, got {x.shape}, {x_dot.shape}, {theta.shape}")
-    n, t_max = x.shape
-    lengths, valid = _steps(lengths, n, t_max)
-    if n and lengths.min() < 1:
-        raise ValueError("every trajectory needs at least one valid step for its behaviour features")
-    horizon = t_max if horizon is None else int(horizon)
-    rows = np.arange(n)
-    steps = np.arange(t_max)[None, :]
-    late = valid & (steps >= (lengths // 2)[:, None])  # (N, T): second half, never empty
-
-    def mean(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return np.where(mask, values, 0.0).sum(axis=1) / mask.sum(axis=1)
-
-    mean_v = mean(x_dot, valid)
-    abs_theta = np.abs(theta)
-    columns = [
-        x[rows, lengths - 1] - x[:, 0],
-        mean_v,
-        mean(x_dot, late),
-        np.sqrt(mean((x_dot - mean_v[:, None]) ** 2, valid)),
-        mean(theta, valid),
-        mean(abs_theta, valid),
-        np.where(valid, abs_theta, 0.0).max(axis=1),
-        lengths / float(horizon),
-    ]
-    return np.stack(columns, axis=1)
-
-
-def _generic_features(observations: np.ndarray, lengths: np.ndarray, horizon: int) -> np.ndarray:
-    """Features for an env that declares no position / velocity / angle: per dim mean and change, plus length.
-
-    ``observations`` (N, T, D) -> (N, 2 D + 1): the mean of each observation dimension over the valid
-    steps, its last-minus-first change, and ``length / horizon``. Nothing env-specific is assumed.
-    """
-    n, t_max, _ = observations.shape
-    lengths, valid = _steps(lengths, n, t_max)
-    if n and lengths.min() < 1:
-        raise ValueError("every trajectory needs at least one valid step for its behaviour features")
-    rows = np.arange(n)
-    means = np.where(valid[:, :, None], observations, 0.0).sum(axis=1) / lengths[:, None]  # (N, D)
-    change = observations[rows, lengths - 1] - observations[:, 0]  # (N, D)
-    return np.concatenate([means, change, (lengths / float(horizon))[:, None]], axis=1)
-
-
-# ---------------------------------------------------------------------------------------------- N_eff
-def _lda_predict(
-    x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, n_classes: int, shrinkage: float
-) -> np.ndarray:
-    """Shrinkage LDA: standardise on the training rows, pooled covariance shrunk to its mean diagonal.
-
-    Predicts the class whose mean is nearest in the Mahalanobis metric of the pooled within-class
-    covariance (equal priors; ties -> the lowest class). Shrinkage keeps the covariance invertible
-    when features are collinear (travel and mean velocity nearly are) or constant within classes.
-    """
-    centre = x_train.mean(axis=0)
-    scale = x_train.std(axis=0)
-    scale = np.where(scale > 1e-9, scale, 1.0)  # a constant feature carries nothing; avoid 0/0
-    z_train = (x_train - centre) / scale  # (n_train, p)
-    z_test = (x_test - centre) / scale  # (n_test, p)
-    p = z_train.shape[1]
-    counts = np.bincount(y_train, minlength=n_classes).astype(np.float64)  # (K,)
-    sums = np.zeros((n_classes, p))
-    np.add.at(sums, y_train, z_train)
-    means = sums / np.maximum(counts, 1.0)[:, None]  # (K, p)
-    resid = z_train - means[y_train]
-    cov = resid.T @ resid / max(len(z_train) - n_classes, 1)  # (p, p) pooled within-class covariance
-    level = float(np.trace(cov)) / p
-    level = level if level > 0 else 1.0  # zero spread within every class: Euclidean distances
-    cov = (1.0 - shrinkage) * cov + (shrinkage * level + 1e-9) * np.eye(p)
-    precision_means = np.linalg.solve(cov, means.T)  # (p, K)
-    # ||z - m_k||^2 in the metric, less the part that is the same for every k
-    score = -2.0 * z_test @ precision_means + np.sum(means.T * precision_means, axis=0)[None, :]  # (n_test, K)
-    score[:, counts == 0] = np.inf  # a class absent from the training rows cannot be predicted
-    return np.argmin(score, axis=1)
-
-
-def held_out_predictions(
-    features: np.ndarray,
-    labels: np.ndarray,
-    n_folds: int = 5,
-    seed: int = 0,
-    shrinkage: float = 0.1,
-) -> np.ndarray:
-    """Each sample's skill as predicted by a classifier that did not see it (cross-validated over start states).
-
-    Each skill's samples (its rollouts from different start states) are dealt at random into
-    ``n_folds`` folds of near-equal size; a shrinkage LDA (:func:`_lda_predict`) trained on the other
-    folds predicts each fold. So a skill is recognised only if its behaviour repeats across start
-    states, not because one start state was memorised. ``n_folds`` is capped at the smallest skill's
-    sample count.
-
-    :param features: (n, p) behaviour features.
-    :param labels: (n,) integer skill labels (any values).
-    :param n_folds: folds per skill (>= 2).
-    :param seed: the fold assignment's seed (the prediction is deterministic given it).
-    :param shrinkage: weight of the covariance's mean diagonal in the pooled covariance, in [0, 1].
-    :returns: (n,) predicted labels (values from ``labels``).
-    """
-    features = np.asarray(features, dtype=np.float64)
-    labels = np.asarray(labels).reshape(-1)
-    if features.ndim != 2 or features.shape[0] != labels.shape[0]:
-        raise ValueError(f"features must be (n, p) with n = len(labels), got {features.shape} and {labels.shape}")
-    if not np.all(np.isfinite(features)):
-        raise ValueError("features must be finite")
-    if not 0.0 <= shrinkage <= 1.0:
-        raise ValueError(f"shrinkage must lie in [0, 1], got {shrinkage}")
-    classes, y = np.unique(labels, return_inverse=True)
-    counts = np.bincount(y)
-    if len(classes) < 2:
-        return labels.copy()
-    folds_used = min(int(n_folds), int(counts.min()))
-    if folds_used < 2:
-        raise ValueError(f"every skill needs >= 2 samples (start states) for a held-out prediction; "
-                         f"the smallest has {counts.min()}")
-    rng = np.random.default_rng(seed)
-    fold = np.empty(len(y), dtype=np.int64)
-    for k in range(len(classes)):
-        members = rng.permutation(np.flatnonzero(y == k))
-        fold[members] = np.arange(len(members)) % folds_used
-    predicted = np.empty(len(y), dtype=np.int64)
-    for f in range(folds_used):
-        test = fold == f
-        predicted[test] = _lda_predict(features[~test], y[~test], features[test], len(classes), shrinkage)
-    return classes[predicted]
-
-
-#: multiple of the Miller-Madow term that :func:`mutual_information` subtracts (see there for the calibration)
-MI_BIAS_CORRECTION = 1.5
-
-
-def mutual_information(confusion: np.ndarray, bias_correction: float = MI_BIAS_CORRECTION) -> float:
-    """Mutual information (nats) between true and predicted skill, from a confusion matrix (rows: true).
-
-    Plug-in estimate ``sum p(y, k) log(p(y, k) / (p(y) p(k)))``, less ``bias_correction`` times the
-    Miller-Madow bias of the conditional entropy H(pred | true), ``sum_y (R_y - 1) / (2 n)`` with
-    ``R_y`` the number of distinct predictions for true skill y; clipped to ``[0, log K]``.
-
-    Why a correction, and why 1.5: a finite sample biases the plug-in MI upward. m skills that
-    behave alike, predicted at random among themselves, give ``~(m - 1)^2 / (2 n)`` nats by chance
-    (the chi-square bias), and cross-validation adds ~20-30% more (a held-out sample's own class
-    mean was fitted without it, so held-out samples avoid their own class: measured on 16 x 40
-    synthetic skills, 1.16x for 16 alike skills and 1.28x for 4 groups of 4). One Miller-Madow term
-    removes about that much on average, which leaves a dead latent axis (4 groups of 4) at 4.0 +-
-    0.03, half the time above 4; 1.5 terms keep it at 3.91 (max 3.96 over 12 data sets) and a
-    perfect classifier is not corrected at all (every ``R_y`` is 1). With partial confusions the
-    1.5x estimate on 40 starts per skill is within 3% of the plug-in value on 400 starts (e.g. 12.9
-    vs 12.9, 6.0 vs 6.3, 3.7 vs 3.75 of 16), slightly on the low side, which is the side to err on.
-
-    :param confusion: (K, K') counts ``confusion[true, predicted]``.
-    :param bias_correction: multiple of the Miller-Madow term subtracted (0: the plug-in estimate,
-        1: Miller-Madow).
-    """
-    counts = np.asarray(confusion, dtype=np.float64)
-    if counts.ndim != 2 or np.any(counts < 0):
-        raise ValueError(f"confusion must be a 2-D array of counts, got shape {counts.shape}")
-    n = counts.sum()
-    if n <= 0:
-        raise ValueError("confusion has no samples")
-    counts = counts[counts.sum(axis=1) > 0]  # skills without samples carry nothing
-    joint = counts / n
-    p_true = joint.sum(axis=1, keepdims=True)  # (K, 1)
-    p_pred = joint.sum(axis=0, keepdims=True)  # (1, K')
-    nz = joint > 0
-    mi = float(np.sum(joint[nz] * np.log(joint[nz] / (p_true * p_pred)[nz])))
-    mi -= float(bias_correction) * float(np.sum(np.count_nonzero(counts, axis=1) - 1)) / (2.0 * n)
-    return float(np.clip(mi, 0.0, math.log(counts.shape[0])))
-
-
-def _held_out_mi(features: np.ndarray, y: np.ndarray, n_classes: int, n_folds: int, seeds: Sequence[int]) -> float:
-    """Mean over fold assignments of the corrected held-out MI (nats); ``y`` in 0..K-1."""
-    values = []
-    for s in seeds:
-        predicted = held_out_predictions(features, y, n_folds, s)
-        confusion = np.zeros((n_classes, n_classes))
-        np.add.at(confusion, (y, predicted), 1.0)
-        values.append(mutual_information(confusion))
-    return float(np.mean(values))
-
-
-def n_eff(
-    features: np.ndarray,
-    labels: np.ndarray,
-    n_folds: int = 5,
-    seed: int = 0,
-    n_repeats: int = 8,
-    n_permutations: int = 4,
-) -> tuple[float, float]:
-    """``(n_eff, chance)``: the number of skills that can be told apart by their behaviour, and its chance level.
-
-    ``n_eff = exp(I(true skill; predicted skill))``: a held-out classifier (:func:`held_out_predictions`:
-    shrinkage LDA on standardised features, each skill's start states split into ``n_folds`` folds)
-    guesses each rollout's skill, and the mutual information of its confusion matrix
-    (:func:`mutual_information`, bias-corrected, nats) is exponentiated. K skills that are perfectly
-    told apart give K; K skills that are 4 behaviours (one dead latent axis on a 4 x 4 grid) give
-    <= 4; skills the classifier cannot tell apart give ~1. Unlike a classification accuracy it
-    credits partial distinctions (confusing neighbours only still carries information). The MI is
-    averaged over ``n_repeats`` fold assignments (seeds ``seed ..``), which reduces the noise that
-    the assignment adds.
-
-    ``chance`` is the same estimator with the labels randomly permuted (mean over ``n_permutations``
-    permutations): what skills without any behavioural difference would score on this many samples.
-    The bias correction keeps it near 1; ``n_eff`` well above ``chance`` is real structure.
-
-    :param features: (n, p) behaviour features (e.g. :func:`behaviour_features`).
-    :param labels: (n,) skill labels, >= 2 samples per skill.
-    :param n_folds: folds per skill (capped at the smallest skill's sample count).
-    :param seed: seeds the fold assignments and the permutations.
-    :param n_repeats: fold assignments averaged over.
-    :param n_permutations: permutations for the chance level.
-    :returns: floats in ``[1, K]``.
-    """
-    features = np.asarray(features, dtype=np.float64)
-    labels = np.asarray(labels).reshape(-1)
-    classes, y = np.unique(labels, return_inverse=True)
-    if len(classes) < 2:
-        return 1.0, 1.0
-    seeds = [seed + r for r in range(max(int(n_repeats), 1))]
-    value = math.exp(_held_out_mi(features, y, len(classes), n_folds, seeds))
-    rng = np.random.default_rng([seed, 1])
-    chance = [
-        math.exp(_held_out_mi(features, rng.permutation(y), len(classes), n_folds, seeds))
-        for _ in range(max(int(n_permutations), 1))
-    ]
-    return float(value), float(np.mean(chance))
-
-
-# ---------------------------------------------------------------------------------------------- latent usage
-def dimension_usage(mu: np.ndarray | Tensor, logvar: np.ndarray | Tensor) -> dict[str, np.ndarray]:
-    """Per latent dimension: ``mu_var`` (variance of the posterior mean over the rollouts) and ``sigma_mean``.
-
-    A dimension the encoder uses maps different skills to different posterior means (``mu_var``
-    around the prior's 1) with a small sigma; a collapsed one has ``mu_var ~ 0`` and ``sigma ~ 1``
-    (the prior: the KL pushed it there because it carries nothing). Issue 12's goal is
-    ``mu_var >= 0.25`` on every dimension.
-
-    :param mu: (n, latent) posterior means of rollouts (e.g. of :func:`grid_posteriors`).
-    :param logvar: (n, latent) posterior log-variances.
-    :returns: ``{"mu_var": (latent,), "sigma_mean": (latent,)}`` float64 arrays (population variance).
-    """
-    mu_np = np.asarray(mu.detach().cpu().numpy() if isinstance(mu, Tensor) else mu, dtype=np.float64)
-    lv_np = np.asarray(logvar.detach().cpu().numpy() if isinstance(logvar, Tensor) else logvar, dtype=np.float64)
-    if mu_np.ndim != 2 or mu_np.shape != lv_np.shape or mu_np.shape[0] == 0:
-        raise ValueError(f"mu and logvar must be non-empty (n, latent) arrays, got {mu_np.shape} and {lv_np.shape}")
-    return {"mu_var": mu_np.var(axis=0), "sigma_mean": np.exp(0.5 * lv_np).mean(axis=0)}
-
-
-# ---------------------------------------------------------------------------------------------- the model probe
 @dataclass(frozen=True)
 class RepertoireMetrics:
     """The repertoire of one level, measured by :func:`repertoire_metrics`.
@@ -535,7 +179,7 @@ class RepertoireMetrics:
     :param chain_length: mean episode length (primitive steps, at most ``chain_steps``) when uniformly
         random skills of the level are chained from reset, each from where the last left the cart
         (:func:`chained_episode_lengths`); None when the env cannot set its state.
-    :param chain_steps: the episode limit of ``chain_length`` (CartPole-mod's 1000 steps).
+    :param chain_steps: the episode limit of ``chain_length`` (:attr:`ProbeConfig.chain_steps`).
     :param consistency: within-skill SD of the travel / SD of the skills' mean travel (:func:`consistency`).
     :param travel_within_sd: mean over probe skills of the travel's SD across start states (m).
     :param travel_between_sd: SD of the probe skills' mean travel (m).
@@ -587,6 +231,7 @@ class RepertoireMetrics:
         return out
 
 
+
 def _skill_action_probs(hierarchy: SkillHierarchy, level: int, obs: Tensor, z: Tensor) -> Tensor:
     """The action probabilities (S, A) of level-``level`` skills ``z`` (S, latent) in states ``obs`` (S, obs_dim).
 
@@ -629,20 +274,7 @@ def repertoire_metrics(
     hierarchy: SkillHierarchy,
     level: int,
     env_id: str | gym.Env | EnvFactory = "CartPole-mod",
-    n_points: int = 4,
-    n_starts: int = 40,
-    still_points: int = 9,
-    seed: int = 0,
-    latent_scale: float = DEFAULT_LATENT_SCALE,
-    *,
-    still_starts: int = 8,
-    cruise_targets: Sequence[float] = (-1.0, 1.0),
-    cruise_skip: int | None = None,
-    descriptor: EnvDescriptor | None = None,
-    sensitivity_states: int = 2048,
-    sensitivity_step: float = 0.1,
-    chains: int = 64,
-    chain_steps: int = CHAIN_STEPS,
+    config: ProbeConfig | None = None,
 ) -> RepertoireMetrics:
     """Measure the repertoire of ``level``'s skills (:class:`RepertoireMetrics`), all rollouts in one batch env.
 
@@ -669,31 +301,20 @@ def repertoire_metrics(
     ``chain_steps`` steps passed (``chain_length``).
 
     The env is built with ``make_batch_env(env_id, n, seed, time_limit=False)``: a skill's survival is
-    about falling, and a 4-level horizon exceeds CartPole-mod's 1000-step limit.
+    about falling, and a 4-level horizon exceeds CartPole-mod's 1000-step limit. ``n_points``,
+    ``n_starts``, ``sensitivity_states``, ``chains`` and the other sizes are fields of ``config``.
 
     :param hierarchy: the model.
     :param level: the level measured (1 .. ``hierarchy.n_levels``).
     :param env_id: the env (an id, a Gymnasium env or a factory).
-    :param n_points: probe grid points per latent dimension.
-    :param n_starts: reset states per probe skill (>= 2: N_eff is cross-validated over them).
-    :param still_points: still-grid points per dimension of the wrapper's box.
-    :param seed: seeds the reset states, the warm-up skills and the N_eff folds.
-    :param latent_scale: the wrapper's ``z = latent_scale * action`` (its default by default).
-    :param still_starts: reset states per still-grid skill.
-    :param cruise_targets: speeds (m/s) of the cruise shares.
-    :param cruise_skip: steps the cruise share skips; None: 49 (``CRUISE_SKIP``) where the horizon is
-        longer, else half the horizon (a 7-step primitive skill).
-    :param descriptor: where position, velocity and angle live; None: the env's own.
-    :param sensitivity_states: at most this many visited states for the decoder sensitivity.
-    :param sensitivity_step: the finite difference's half step in z.
-    :param chains: episodes of chained random skills for ``chain_length`` (0: not measured).
-    :param chain_steps: their step limit (CartPole-mod's episode, 1000).
+    :param config: the probe's sizes, seed and options (:class:`ProbeConfig`); None: its defaults.
     """
+    cfg = ProbeConfig() if config is None else config
+    if not isinstance(cfg, ProbeConfig):
+        raise TypeError(f"config must be a ProbeConfig or None, got {type(cfg).__name__}")
     hierarchy.config.check_level(level)
-    if n_starts < 2:
-        raise ValueError(f"n_starts must be >= 2 (N_eff is cross-validated across start states), got {n_starts}")
-    if n_points < 1 or still_points < 1 or still_starts < 1:
-        raise ValueError("n_points, still_points and still_starts must be >= 1")
+    n_points, n_starts, seed, latent_scale = cfg.n_points, cfg.n_starts, cfg.seed, cfg.latent_scale
+    still_points, still_starts = cfg.still_points, cfg.still_starts
     horizon = hierarchy.horizon(level)
     latent = hierarchy.latent_dim
     rng = np.random.default_rng(seed)
@@ -713,12 +334,12 @@ def repertoire_metrics(
 
     env = make_batch_env(env_id, skills.shape[0], seed, time_limit=False)
     try:
-        facts = env_descriptor(env) if descriptor is None else descriptor
+        facts = env_descriptor(env) if cfg.descriptor is None else cfg.descriptor
         batch, _ = rollout(hierarchy, level, skills, env)
         survival_warm = _warm_survival(hierarchy, level, skills, env, batch, probe_rows, warm_rows, rng)
     finally:
         env.close()
-    chain_length = _chain_length(hierarchy, level, env_id, chains, chain_steps, latent_scale, seed + 1, rng)
+    chain_length = _chain_length(hierarchy, level, env_id, cfg.chains, cfg.chain_steps, latent_scale, seed + 1, rng)
 
     assert batch.terminated is not None
     fell = batch.terminated.numpy()
@@ -731,7 +352,7 @@ def repertoire_metrics(
     if x is not None and x_dot is not None and theta is not None:
         features = behaviour_features(x[probe_rows], x_dot[probe_rows], theta[probe_rows], p_len, horizon)
     else:
-        features = _generic_features(p_obs, p_len, horizon)
+        features = generic_features(p_obs, p_len, horizon)
     value, chance = n_eff(features, labels, seed=seed)
 
     # the encoder's and the decoder's use of each latent dimension
@@ -739,12 +360,12 @@ def repertoire_metrics(
     mu, logvar = grid_posteriors(hierarchy, level, probe_batch)
     usage = dimension_usage(mu, logvar)
     visited = np.argwhere(probe_batch.valid_mask().numpy())  # (n_visited, 2): (row, step)
-    if len(visited) > sensitivity_states:
-        visited = visited[np.sort(rng.choice(len(visited), sensitivity_states, replace=False))]
+    if len(visited) > cfg.sensitivity_states:
+        visited = visited[np.sort(rng.choice(len(visited), cfg.sensitivity_states, replace=False))]
     row, step = torch.from_numpy(visited[:, 0]), torch.from_numpy(visited[:, 1])
     states = probe_batch.observations[row, step]  # (S, obs_dim)
     state_codes = skills[row]  # (S, latent): the probe skill that visited the state (probe rows come first)
-    sensitivity = _decoder_sensitivity(hierarchy, level, states, state_codes, sensitivity_step)
+    sensitivity = _decoder_sensitivity(hierarchy, level, states, state_codes, cfg.sensitivity_step)
 
     travel_fields: dict[str, float | None] = {}
     if x is not None:
@@ -761,9 +382,11 @@ def repertoire_metrics(
         share = hold_still_share(x_dot[still_rows], theta[still_rows], s_len, horizon=horizon)
         hold_best = float(share.reshape(per_skill).mean(axis=1).max())
     if x_dot is not None:
-        skip = cruise_skip if cruise_skip is not None else (CRUISE_SKIP if horizon > CRUISE_SKIP else horizon // 2)
+        skip = cfg.cruise_skip
+        if skip is None:
+            skip = CRUISE_SKIP if horizon > CRUISE_SKIP else horizon // 2
         cruise_best = {}
-        for target in cruise_targets:
+        for target in cfg.cruise_targets:
             share = cruise_share(x_dot[still_rows], s_len, float(target), skip=skip, horizon=horizon)
             cruise_best[float(target)] = float(share.reshape(per_skill).mean(axis=1).max())
 
@@ -780,11 +403,12 @@ def repertoire_metrics(
         survival_reset=float(np.mean(~fell[probe_rows])),
         survival_warm=survival_warm,
         chain_length=chain_length,
-        chain_steps=int(chain_steps) if chain_length is not None else None,
+        chain_steps=int(cfg.chain_steps) if chain_length is not None else None,
         hold_still_best=hold_best,
         cruise_best=cruise_best,
         **travel_fields,  # type: ignore[arg-type]
     )
+
 
 
 def _warm_survival(

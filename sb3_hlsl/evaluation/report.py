@@ -3,7 +3,7 @@
 ``sb3-hlsl train`` writes it at the end of a run and ``sb3-hlsl report`` rewrites it for any saved
 model, so both go through :func:`write_report`. Every level is measured the way the trainer's skill
 selection scores it (one argmax rollout per grid skill from reset, the level's full horizon; see
-:mod:`~sb3_hlsl.evaluation.metrics`): the numbers in the report are comparable to the
+:mod:`~sb3_hlsl.training.diagnostics`): the numbers in the report are comparable to the
 ``metrics/level_L/*`` curves in TensorBoard. The same rollouts give the level's latent map, so each
 level is rolled out once on the metrics grid and once on the (smaller) atlas grid.
 
@@ -36,7 +36,7 @@ from sb3_hlsl.evaluation.atlas import (
     save_png,
     skill_atlas_image,
 )
-from sb3_hlsl.evaluation.repertoire import repertoire_metrics
+from sb3_hlsl.evaluation.repertoire import ProbeConfig, repertoire_metrics
 from sb3_hlsl.evaluation.score import SCORE_FORMULA, selection_score
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
@@ -172,7 +172,10 @@ def metrics_table(metrics: dict[str, Any]) -> str:
 
 
 def repertoire_table(metrics: dict[str, Any]) -> str:
-    """The per-level repertoire metrics (issue 12) as an aligned Markdown table; '' if none were measured."""
+    """The per-level repertoire metrics (:mod:`~sb3_hlsl.evaluation.repertoire`) as an aligned Markdown table.
+
+    '' if none were measured.
+    """
     n_levels = int(metrics["n_levels"])
     entries = [metrics[f"level_{level}"].get("repertoire") for level in range(1, n_levels + 1)]
     if not any(entries):
@@ -358,7 +361,8 @@ def write_report(
         values = result.to_dict()
         metrics[f"level_{level}"] = {key: values.get(key) for key in LEVEL_KEYS}
         if repertoire:
-            measured = repertoire_metrics(hierarchy, level, env_id, seed=seed, descriptor=descriptor).to_dict()
+            probe = ProbeConfig(seed=seed, descriptor=descriptor)
+            measured = repertoire_metrics(hierarchy, level, env_id, probe).to_dict()
             # strict JSON: an infinite consistency (no skill's mean travel differs) is written as null
             finite = {k: (v if math.isfinite(v) else None) for k, v in measured.items()}
             metrics[f"level_{level}"]["repertoire"] = finite

@@ -4,8 +4,8 @@ The latent map shows the *encoder's* side of a level (can the skills be told apa
 a few skills in detail. Neither shows at a glance whether the *decoder* uses both latent dimensions.
 The skill map does: for every skill of the report's grid (20 x 20, one rollout from reset each) it
 colours the cell at z by the cart's travel and by how long the skill survived. A dimension that
-changes nothing shows as stripes along it (issue 12: one dimension collapsed at levels 2 and 3);
-a level that uses both shows structure in both directions.
+changes nothing shows as stripes along it (the decoder ignores that dimension); a level that uses
+both shows structure in both directions.
 
 Drawing is a pure function of arrays (testable without a model) and uses Matplotlib's
 object-oriented API, never pyplot, as the latent map does.

@@ -34,7 +34,7 @@ def iteration_line(record: IterationRecord) -> str:
         f"loss {record.train.loss:9.3f} kl {record.train.kl:7.3f} beta {record.train.beta:.3f} | "
         f"median length {m.median_length:6.1f}/{m.horizon} success {m.success_rate:5.1%} | "
         f"env steps {record.env_steps} | {record.sampling_seconds + record.training_seconds:6.1f}s"
-        + (" | undone by the composition guard" if record.rolled_back else "")
+        + (" | undone by an extension" if record.undone else "")
     )
 
 
@@ -108,7 +108,7 @@ class SB3Hooks(TrainerHooks):
         self.callback.on_rollout_start()
 
     def on_gradient_step(self, level: int, scalars: dict[str, float]) -> None:
-        self.model._n_updates += 1
+        self.model.on_gradient_update()
         for key, value in scalars.items():
             self.model.logger.record_mean(f"train/level_{level}/{key}", value)
         if self.writer is not None:
@@ -124,11 +124,9 @@ class SB3Hooks(TrainerHooks):
         self.iterations += 1
         if self.iterations % self.log_interval == 0 or record.schedule_done:
             model.dump_logs()
-        if record.phase_done:
-            model._checkpoint_phase(record)
         # The safe point comes before the callback: an interrupt inside it must not roll back past a
         # checkpoint already written (interrupted.zip would then be older than latest.zip).
-        model._snapshot()
+        model.on_safe_point(record)
         self.callback.update_locals({"record": record})
         if not self.callback.on_step():
             self.callback_stopped = True
@@ -138,12 +136,12 @@ class SB3Hooks(TrainerHooks):
         """The phase's level, measured as ``sb3-hlsl report`` does (its own seeded envs and generators)."""
         import math
 
-        from sb3_hlsl.evaluation.repertoire import repertoire_metrics
+        from sb3_hlsl.evaluation.repertoire import ProbeConfig, repertoire_metrics
 
         env = self.model.trainer.env_template
         if env is None:  # training needs an env, so this cannot happen mid-learn
             return
-        measured = repertoire_metrics(self.model.hierarchy, level, env, seed=0)
+        measured = repertoire_metrics(self.model.hierarchy, level, env, ProbeConfig(seed=0))
         for key, value in measured.to_dict().items():
             if key not in ("level", "horizon", "n_skills_probed", "n_starts") and math.isfinite(value):
                 self.model.logger.record(f"repertoire/level_{level}/{key}", value)
@@ -154,7 +152,7 @@ class SB3Hooks(TrainerHooks):
         logger.record("train/level", level)
         logger.record("train/phase", record.phase_index)
         logger.record("train/iteration", record.iteration)
-        logger.record("train/n_updates", model._n_updates, exclude="tensorboard")
+        logger.record("train/n_updates", model.n_updates, exclude="tensorboard")
         for key, value in record.kept.items():
             logger.record(f"data/level_{level}/{key}", value)
         logger.record(f"data/level_{level}/n_selected", record.n_selected)
@@ -162,9 +160,8 @@ class SB3Hooks(TrainerHooks):
         for key, value in record.metrics.to_dict().items():
             if key != "level":
                 logger.record(f"metrics/level_{level}/{key}", value)
-        if record.guard_success is not None:
-            logger.record("guard/level_2_success", record.guard_success)
-            logger.record("guard/rolled_back", float(record.rolled_back))
+        for key, value in record.extension_scalars.items():
+            logger.record(f"extensions/{key}", value)
         if record.phase_done and self.measure_repertoire:
             self._log_repertoire(level)
         logger.record("time/sampling_seconds", record.sampling_seconds)

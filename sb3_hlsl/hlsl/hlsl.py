@@ -13,10 +13,7 @@ training state is consistent, so every callback (checkpoints included) sees a re
 from __future__ import annotations
 
 import copy
-import dataclasses
-import difflib
 import functools
-import inspect
 import io
 import os
 import pathlib
@@ -24,14 +21,12 @@ import sys
 import tempfile
 import time
 import warnings
-import zipfile
 from collections.abc import Iterable, Sequence
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import HParam
@@ -40,19 +35,19 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
 from sb3_hlsl.envs.descriptor import env_descriptor
+from sb3_hlsl.extensions import Extension, extensions_from_config, extensions_to_config, split_legacy_settings
 from sb3_hlsl.hlsl.callbacks import HLSLProgressBar, SB3Hooks
+from sb3_hlsl.hlsl.checks import check_env_spaces, check_hlsl_zip, check_spaces
+from sb3_hlsl.hlsl.config import flat_form_doc, resolve_configs
 from sb3_hlsl.hlsl.policies import HLSLPolicy, SkillState
 from sb3_hlsl.model.config import HierarchyConfig
-from sb3_hlsl.training.schedule import QUICK_SETTINGS, Phase, resolve_schedule
+from sb3_hlsl.training.schedule import Phase, ScheduleConfig, as_schedule_config, resolve_schedule
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.training.trainer import HLSLTrainer, IterationRecord
 from sb3_hlsl.training.vae import NonFiniteLossError
 
 SelfHLSL = TypeVar("SelfHLSL", bound="HLSL")
 
-#: the flat keyword arguments of HLSL: every field of HierarchyConfig and of TrainSettings, by name
-HIERARCHY_FIELDS = tuple(f.name for f in dataclasses.fields(HierarchyConfig))
-SETTINGS_FIELDS = tuple(f.name for f in dataclasses.fields(TrainSettings))
 
 
 class TrainingDivergedError(RuntimeError):
@@ -83,12 +78,12 @@ class HLSL(BaseAlgorithm):
         small grid and data sets with ``schedule="quick"``), with the flat fields given.
     :param schedule: "default" (the reference's 19 phases for 3 levels, or the same shape for
         ``n_levels``), "quick" (every level, one short iteration per phase, a 5 x 5 grid: smoke
-        tests and demos), or a list of :class:`~sb3_hlsl.training.schedule.Phase` (or dicts).
-    :param n_cycles: full cycles per new top level of the "default" schedule (None: the reference's).
-    :param n_level2_cycles: primitive/level-2 cycles before level 3 in "default" (None: the reference's).
-    :param late_repulsion: "default" schedule only: the later full cycles (3rd on) keep repulsion
-        data in their first iterations, as the first two cycles do (not in the paper; False, the
-        reference, has none there; docs/deviations.md, section 5).
+        tests and demos), a :class:`~sb3_hlsl.training.schedule.ScheduleConfig` (a named schedule
+        with its knobs, e.g. ``ScheduleConfig("default", n_cycles=2)``) or a list of
+        :class:`~sb3_hlsl.training.schedule.Phase` (or dicts).
+    :param extensions: options beyond the paper (:mod:`sb3_hlsl.extensions`), e.g.
+        ``[FreeBits(1.0, top_level=2), CompositionGuard(0.5)]`` (or their config dicts); saved with the
+        model. None: the paper's algorithm.
     :param checkpoint_dir: folder for a checkpoint after every phase (``phase_XX_levelL.zip`` and
         ``latest.zip``), for the last good model on divergence and for an interrupted run. None:
         no per-phase checkpoints (an interrupt then saves ``hlsl_interrupted.zip`` in the cwd).
@@ -118,10 +113,8 @@ class HLSL(BaseAlgorithm):
         policy: str | type[HLSLPolicy] = "MlpPolicy",
         hierarchy: HierarchyConfig | None = None,
         settings: TrainSettings | None = None,
-        schedule: str | Sequence[Phase | dict[str, Any]] = "default",
-        n_cycles: int | None = None,
-        n_level2_cycles: int | None = None,
-        late_repulsion: bool = False,
+        schedule: str | ScheduleConfig | Sequence[Phase | dict[str, Any]] = "default",
+        extensions: Sequence[Extension | dict[str, Any]] | None = None,
         checkpoint_dir: str | os.PathLike | None = None,
         log_gradient_steps: bool = True,
         log_repertoire: bool = True,
@@ -149,8 +142,9 @@ class HLSL(BaseAlgorithm):
             raise ValueError(
                 f"HLSL samples its own batched env copies; pass one env (or a VecEnv of one env), got {env.num_envs}"
             )
-        _check_env_spaces(env)
-        quick = isinstance(schedule, str) and schedule == "quick"
+        check_env_spaces(env)
+        schedule_config = as_schedule_config(schedule)
+        quick = schedule_config is not None and schedule_config.name == "quick"
         hierarchy_config, train_settings = resolve_configs(hierarchy, settings, kwargs, quick)
         # Saved in the zip as plain dicts (JSON, readable without this package); a loaded model
         # rebuilds its TrainSettings from them in _setup_model, a new one uses this object.
@@ -159,9 +153,9 @@ class HLSL(BaseAlgorithm):
         # Only for a model set up here: SB3's load builds a bare model (_init_setup_model=False) and
         # overwrites the dicts afterwards, so its settings must come from them.
         self._new_settings: TrainSettings | None = train_settings if _init_setup_model else None
-        self.schedule = resolve_schedule(
-            schedule, hierarchy_config.n_levels, n_cycles, n_level2_cycles, late_repulsion
-        )
+        self.schedule = resolve_schedule(schedule, hierarchy_config.n_levels)
+        # Saved in the zip as config dicts; the trainer builds the extension objects from them.
+        self.extensions_config: list[dict[str, Any]] = extensions_to_config(extensions_from_config(extensions))
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
         self.log_repertoire = log_repertoire
@@ -177,7 +171,7 @@ class HLSL(BaseAlgorithm):
             seed=seed,
         )
         if self.env is not None:
-            _check_spaces(self.observation_space, self.action_space)
+            check_spaces(self.observation_space, self.action_space)
         if _init_setup_model:
             self._setup_model()
 
@@ -204,6 +198,11 @@ class HLSL(BaseAlgorithm):
         """The algorithm's hyper-parameters this model trains with."""
         return self.trainer.settings
 
+    @property
+    def extensions(self) -> list[Extension]:
+        """The options beyond the paper this model trains with (the trainer's objects, in order)."""
+        return list(self.trainer.extensions)
+
     # ------------------------------------------------------------------ SB3 plumbing
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -215,9 +214,15 @@ class HLSL(BaseAlgorithm):
         )
         self.policy = self.policy.to(self.device)
         self.policy.seed_prior(self.seed)
-        settings = self.__dict__.pop("_new_settings", None) or TrainSettings(**self.settings_kwargs)
+        # A zip saved before the options became extensions keeps them among the settings.
+        settings_fields, legacy_extensions = split_legacy_settings(self.settings_kwargs)
+        settings = self.__dict__.pop("_new_settings", None) or TrainSettings(**settings_fields)
         self.settings_kwargs = settings.to_dict()  # canonical types (a loaded zip gives lists for tuples)
-        self.trainer = HLSLTrainer(self.policy.hierarchy, self._env_template(), self.schedule, settings, seed=self.seed)
+        self.extensions_config = [*getattr(self, "extensions_config", []), *legacy_extensions]
+        self.trainer = HLSLTrainer(
+            self.policy.hierarchy, self._env_template(), self.schedule, settings, seed=self.seed,
+            extensions=self.extensions_config,
+        )
 
     def _obs_indices(self) -> tuple[int, ...] | None:
         saved = getattr(self, "obs_indices", None)
@@ -257,7 +262,7 @@ class HLSL(BaseAlgorithm):
         return [*super()._excluded_save_params(), "_safe_state", "_new_settings"]
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        _check_env_spaces(env)
+        check_env_spaces(env)
         super().set_env(env, force_reset)
         self.trainer.set_env(self._env_template())
 
@@ -340,6 +345,21 @@ class HLSL(BaseAlgorithm):
         self.save(path)
         return path
 
+    def on_safe_point(self, record: IterationRecord) -> None:
+        """An iteration ended (a safe point): checkpoint a finished phase, then keep the state to roll back to."""
+        if record.phase_done:
+            self._checkpoint_phase(record)
+        self._snapshot()
+
+    def on_gradient_update(self) -> None:
+        """One VAE gradient step was taken (SB3's ``n_updates`` counter)."""
+        self._n_updates += 1
+
+    @property
+    def n_updates(self) -> int:
+        """VAE gradient steps taken by this model's ``learn`` calls."""
+        return self._n_updates
+
     def _checkpoint_phase(self, record: IterationRecord) -> None:
         if self.checkpoint_dir is None:
             return
@@ -349,10 +369,10 @@ class HLSL(BaseAlgorithm):
 
     # ------------------------------------------------------------------ logging
     def _log_hparams(self) -> None:
-        hparams: dict[str, Any] = {**self.hierarchy_kwargs}
-        for key, value in self.settings_kwargs.items():
-            hparams[key] = value if isinstance(value, bool | int | float | str) else str(value)
-        hparams["n_phases"] = len(self.schedule)
+        values: dict[str, Any] = {**self.hierarchy_kwargs, **self.settings_kwargs, "n_phases": len(self.schedule)}
+        for config in self.extensions_config:
+            values.update({f"{config['name']}.{k}": v for k, v in config.items() if k != "name"})
+        hparams = {k: v if isinstance(v, bool | int | float | str) else str(v) for k, v in values.items()}
         self.logger.record(
             "hparams",
             HParam(hparams, {"metrics/success_rate": 0.0, "metrics/median_length": 0.0}),
@@ -431,101 +451,4 @@ class HLSL(BaseAlgorithm):
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
 
-def resolve_configs(
-    hierarchy: HierarchyConfig | None,
-    settings: TrainSettings | None,
-    flat: dict[str, Any],
-    quick: bool = False,
-) -> tuple[HierarchyConfig, TrainSettings]:
-    """The two config objects from the object form, the flat form (field names) or neither.
-
-    Each field's default lives in its dataclass only; ``quick`` starts the settings from the quick
-    schedule's :data:`~sb3_hlsl.training.schedule.QUICK_SETTINGS` instead. One config given both
-    ways is ambiguous, so that is an error rather than a silent merge.
-    """
-    unknown = sorted(set(flat) - set(HIERARCHY_FIELDS) - set(SETTINGS_FIELDS))
-    if unknown:
-        hints = []
-        for name in unknown:
-            close = difflib.get_close_matches(name, HIERARCHY_FIELDS + SETTINGS_FIELDS, n=1)
-            hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
-        raise TypeError(
-            f"HLSL got unknown keyword argument(s) {', '.join(hints)}; the flat keywords are the fields of "
-            "HierarchyConfig and TrainSettings (see help(HLSL))"
-        )
-    flat_hierarchy = {k: v for k, v in flat.items() if k in HIERARCHY_FIELDS}
-    flat_settings = {k: v for k, v in flat.items() if k in SETTINGS_FIELDS}
-    for obj, cls, given in ((hierarchy, HierarchyConfig, flat_hierarchy), (settings, TrainSettings, flat_settings)):
-        if obj is not None and not isinstance(obj, cls):
-            raise TypeError(f"expected a {cls.__name__} object, got {type(obj).__name__}")
-        if obj is not None and given:
-            raise TypeError(
-                f"{cls.__name__} given twice: as an object and as keyword(s) {sorted(given)}; pass one form "
-                f"(e.g. dataclasses.replace(obj, {next(iter(given))}=...))"
-            )
-    if hierarchy is None:
-        hierarchy = HierarchyConfig(**flat_hierarchy)
-    if settings is None:
-        base = {**QUICK_SETTINGS} if quick else {}
-        settings = TrainSettings(**{**base, **flat_settings})
-    return hierarchy, settings
-
-
-def _flat_form_doc() -> str:
-    """The ``:param:`` lines of both config dataclasses, appended to HLSL's docstring (one source)."""
-    lines = ["", "    Flat keyword arguments (fields of ``HierarchyConfig``, then of ``TrainSettings``):", ""]
-    for cls in (HierarchyConfig, TrainSettings):
-        doc = inspect.getdoc(cls) or ""
-        lines += ["    " + line for line in doc.splitlines() if line.startswith((":param", "    "))]
-    return "\n".join(lines) + "\n"
-
-
-HLSL.__doc__ = (HLSL.__doc__ or "") + _flat_form_doc()
-
-
-def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
-    if not isinstance(action_space, spaces.Discrete):
-        raise ValueError(
-            f"HLSL needs a Discrete action space (its primitive skills are categorical policies), got {action_space}. "
-            "For continuous control, discretise the actions with a wrapper."
-        )
-    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-        raise ValueError(
-            f"HLSL needs a flat Box observation space, got {observation_space}. "
-            "Flatten it (e.g. gymnasium.wrappers.FlattenObservation) first."
-        )
-
-
-def _check_env_spaces(env: Any) -> None:
-    if env is None or isinstance(env, str):
-        if isinstance(env, str):
-            try:
-                spec = gym.spec(env)
-            except gym.error.Error as exc:
-                raise ValueError(f"unknown env id {env!r}: {exc}") from None
-            del spec
-        return
-    if isinstance(env, gym.Env | VecEnv):
-        _check_spaces(env.observation_space, env.action_space)
-
-
-def check_hlsl_zip(path: str | pathlib.Path | io.BufferedIOBase) -> None:
-    """Clear errors for paths that are not HLSL models, before SB3 tries to unpickle them."""
-    if isinstance(path, io.BufferedIOBase):
-        return
-    p = pathlib.Path(path)
-    if not p.exists() and p.suffix == "" and p.with_suffix(".zip").exists():
-        p = p.with_suffix(".zip")
-    if not p.exists():
-        raise FileNotFoundError(f"no HLSL model at {str(path)!r}")
-    if not zipfile.is_zipfile(p):
-        raise ValueError(f"{str(path)!r} is not a zip file; HLSL models are saved with model.save('name.zip')")
-    with zipfile.ZipFile(p) as archive:
-        names = set(archive.namelist())
-        if "data" not in names:
-            raise ValueError(f"{str(path)!r} is not a Stable-Baselines3 model zip (no 'data' entry)")
-        if "trainer.pth" not in names or "policy.pth" not in names:
-            raise ValueError(
-                f"{str(path)!r} is a Stable-Baselines3 zip but not an HLSL model (it has {sorted(names)}); "
-                "load it with the algorithm class that saved it"
-            )
+HLSL.__doc__ = (HLSL.__doc__ or "") + flat_form_doc()

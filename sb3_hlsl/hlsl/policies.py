@@ -18,7 +18,7 @@ from torch import Tensor
 
 from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.model.hierarchy import SkillHierarchy
-from sb3_hlsl.sampling.rollout import SkillStack
+from sb3_hlsl.model.skill_stack import SkillStack
 
 SkillState = tuple[np.ndarray, np.ndarray]
 
@@ -112,6 +112,12 @@ class HLSLPolicy(BasePolicy):
             raise ValueError(
                 f"observation must have shape ({self.hierarchy.obs_dim},) or (n_envs, {self.hierarchy.obs_dim}), "
                 f"got {np.shape(observation)}"  # type: ignore[arg-type]
+            )
+        if not np.isfinite(obs).all():
+            bad = sorted({int(i) for i in np.argwhere(~np.isfinite(obs))[:, 0]})
+            raise ValueError(
+                f"observation contains NaN or inf (env rows {bad}): {obs[bad[0]]}; the skills are only defined on "
+                "finite states, so check the env (or its wrappers) that produced it"
             )
         n_envs, latent = obs.shape[0], self.hierarchy.latent_dim
         skills = None if skill is None else self._check_skill(skill, n_envs)

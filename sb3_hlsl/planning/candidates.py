@@ -8,7 +8,7 @@ is executed.
 
 - :class:`SkillCandidates`: the level-L skills on a ``grid_points x grid_points`` grid of
   :class:`~sb3_hlsl.wrappers.SkillWrapper`'s action box (``z = latent_scale * a``, the square the
-  skills were trained on), run through :class:`~sb3_hlsl.sampling.rollout.SkillStack` exactly as
+  skills were trained on), run through :class:`~sb3_hlsl.model.skill_stack.SkillStack` exactly as
   the wrapper and ``HLSL.predict`` run them.
 - :class:`PrimitiveCandidates`: every sequence of ``steps`` primitive actions (2^7 = 128 for
   CartPole-mod at 7 steps): the same search over the env's own actions, the yardstick that skill
@@ -24,8 +24,9 @@ import numpy as np
 import torch
 
 from sb3_hlsl.model.hierarchy import SkillHierarchy
-from sb3_hlsl.sampling.rollout import SkillStack
-from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, check_skill_level, default_skill_steps
+from sb3_hlsl.model.latent import DEFAULT_LATENT_SCALE
+from sb3_hlsl.model.skill_stack import SkillStack
+from sb3_hlsl.wrappers import check_skill_level, default_skill_steps
 
 __all__ = ["Candidates", "PrimitiveCandidates", "SkillCandidates"]
 

@@ -23,7 +23,7 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 from sb3_hlsl.evaluation.atlas import DEFAULT_ATLAS_POINTS
@@ -43,6 +43,7 @@ __all__ = [
     "RunOutcome",
     "RunSpec",
     "atomic_write",
+    "migrate_hlsl_kwargs",
     "finish_run",
     "holds_run",
     "newest_checkpoint",
@@ -68,10 +69,9 @@ class RunSpec:
 
     :param env_id: a registered Gymnasium env id (a string, so the spec can travel to a worker process).
     :param seed: HLSL's seed.
-    :param n_levels: number of skill levels.
-    :param schedule: ``"default"`` (the reference schedule) or ``"quick"`` (one short iteration a phase).
-    :param grid_points: training grid points per latent dimension (None: the schedule's default).
-    :param hlsl_kwargs: any further ``HLSL`` keyword argument (JSON-serialisable values: they go in run.json).
+    :param hlsl_kwargs: every other ``HLSL`` keyword argument (``n_levels``, ``schedule``, any field of
+        ``HierarchyConfig`` / ``TrainSettings``, ``extensions`` as config dicts), JSON values only:
+        they go in run.json as they are.
     :param report: write the report at the end (its numbers are what a sweep ranks seeds by).
     :param images: draw the atlas and latent maps in the report (needs Matplotlib).
     :param report_grid: metrics grid points per latent dimension of the report.
@@ -80,32 +80,76 @@ class RunSpec:
 
     env_id: str = DEFAULT_ENV
     seed: int = 0
-    n_levels: int = 3
-    schedule: str = "default"
-    grid_points: int | None = None
     hlsl_kwargs: dict[str, Any] = field(default_factory=dict)
     report: bool = True
     images: bool = True
     report_grid: int = DEFAULT_GRID_POINTS
     atlas_grid: int = DEFAULT_ATLAS_POINTS
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hlsl_kwargs", migrate_hlsl_kwargs(self.hlsl_kwargs))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], **changes: Any) -> RunSpec:
+        """A spec from its saved form (``sweep.json``), also the older one with ``n_levels`` / ``schedule`` /
+        ``grid_points`` beside ``hlsl_kwargs``."""
+        data = dict(data)
+        kwargs = dict(data.pop("hlsl_kwargs", None) or {})
+        for old, new in (("n_levels", "n_levels"), ("schedule", "schedule"), ("grid_points", "grid_points_per_dim")):
+            if old in data:
+                value = data.pop(old)
+                if value is not None and not (old == "schedule" and value == "default"):
+                    kwargs.setdefault(new, value)
+        return cls(**{**data, "hlsl_kwargs": kwargs, **changes})
+
+    @property
+    def n_levels(self) -> int:
+        from sb3_hlsl.model.config import HierarchyConfig
+
+        return int(self.hlsl_kwargs.get("n_levels", HierarchyConfig().n_levels))
+
+    @property
+    def schedule_name(self) -> str:
+        """The schedule's name ("default", "quick"), or "custom" for a list of phases."""
+        schedule = self.hlsl_kwargs.get("schedule", "default")
+        if isinstance(schedule, str):
+            return schedule
+        return str(schedule.get("name", "default")) if isinstance(schedule, dict) else "custom"
+
+    def to_dict(self) -> dict[str, Any]:
+        """What ``sweep.json`` keeps of the spec (its report options are given again on resume)."""
+        return {"env_id": self.env_id, "hlsl_kwargs": dict(self.hlsl_kwargs)}
+
     def run_json(self) -> dict[str, Any]:
-        """The content of ``run.json`` (the first five keys are what ``train --resume`` reads back)."""
-        data = {"env": self.env_id, "seed": self.seed, "levels": self.n_levels, "schedule": self.schedule,
-                "grid_points": self.grid_points}
-        if self.hlsl_kwargs:
-            data["hlsl_kwargs"] = dict(self.hlsl_kwargs)
-        return data
+        """The content of ``run.json`` (``env`` and ``seed`` are what ``train --resume`` reads back)."""
+        return {"env": self.env_id, "seed": self.seed, "hlsl_kwargs": dict(self.hlsl_kwargs)}
 
     def hlsl_arguments(self) -> dict[str, Any]:
         """The keyword arguments of ``HLSL(env, ...)`` this spec stands for (no folders, no env)."""
-        arguments: dict[str, Any] = {"n_levels": self.n_levels, "schedule": self.schedule, "seed": self.seed}
-        if self.grid_points is not None:
-            arguments["grid_points_per_dim"] = self.grid_points
-        return {**arguments, **self.hlsl_kwargs}
+        return {**self.hlsl_kwargs, "seed": self.seed}
 
     def with_seed(self, seed: int) -> RunSpec:
-        return RunSpec(**{**asdict(self), "seed": int(seed)})
+        return replace(self, seed=int(seed))
+
+
+def migrate_hlsl_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``hlsl_kwargs`` of an older run.json / sweep.json in today's form (old option fields -> extensions).
+
+    Only the keys that moved change; anything else, right or wrong, is left for ``HLSL`` to accept or
+    to reject with its own error.
+    """
+    from sb3_hlsl.extensions.legacy import split_legacy_settings
+
+    out, moved = split_legacy_settings(kwargs)
+    if moved:
+        out["extensions"] = [*out.get("extensions", []), *moved]
+    cycles = {k: out.pop(k) for k in ("n_cycles", "n_level2_cycles") if k in out}
+    cycles = {k: v for k, v in cycles.items() if v is not None}
+    if cycles:
+        schedule = out.get("schedule", "default")
+        base = {"name": schedule} if isinstance(schedule, str) else dict(schedule)
+        out["schedule"] = {**base, **cycles}
+    return out
 
 
 @dataclass
@@ -233,7 +277,7 @@ def open_run(
         (folder / MODEL_FILE).unlink(missing_ok=True)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / RUN_FILE).write_text(json.dumps(spec.run_json(), indent=2) + "\n")
-    log(f"training HLSL on {spec.env_id} (seed {spec.seed}, {spec.n_levels} levels, {spec.schedule} schedule: "
+    log(f"training HLSL on {spec.env_id} (seed {spec.seed}, {spec.n_levels} levels, {spec.schedule_name} schedule: "
         f"{len(model.schedule)} phases) in {folder}")
     return model
 

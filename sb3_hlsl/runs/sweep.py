@@ -52,8 +52,6 @@ __all__ = ["BACKENDS", "SWEEP_FILE", "SweepError", "holds_sweep", "read_sweep_fi
 
 SWEEP_FILE = "sweep.json"
 BACKENDS = ("process", "ray")
-#: the RunSpec fields a keyword of train_seeds sets directly (the rest go to HLSL as they are)
-_SPEC_KEYWORDS = {"n_levels": "n_levels", "schedule": "schedule", "grid_points_per_dim": "grid_points"}
 
 
 class SweepError(ValueError):
@@ -103,13 +101,18 @@ def _spec_from(env: str | RunSpec, hlsl_kwargs: dict[str, Any], report: dict[str
             f"train_seeds needs a registered env id (a string: each seed makes its own env in its worker), got "
             f"{type(env).__name__}; register the env with gymnasium.register and pass its id"
         )
-    fields = {field: hlsl_kwargs.pop(key) for key, field in _SPEC_KEYWORDS.items() if key in hlsl_kwargs}
+    if "extensions" in hlsl_kwargs:  # objects travel to the workers as their configs
+        from sb3_hlsl.extensions import extensions_from_config, extensions_to_config
+
+        hlsl_kwargs["extensions"] = extensions_to_config(extensions_from_config(hlsl_kwargs["extensions"]))
+    if hasattr(hlsl_kwargs.get("schedule"), "to_dict"):
+        hlsl_kwargs["schedule"] = hlsl_kwargs["schedule"].to_dict()
     try:
         json.dumps(hlsl_kwargs)
     except TypeError as err:
         raise SweepError(f"HLSL keyword arguments of a sweep must be plain values (they go in run.json): {err}") \
             from None
-    return RunSpec(env_id=env, hlsl_kwargs=hlsl_kwargs, **fields, **report)
+    return RunSpec(env_id=env, hlsl_kwargs=hlsl_kwargs, **report)
 
 
 def _check_spec(spec: RunSpec, seed: int) -> None:
@@ -231,9 +234,9 @@ def train_seeds(
     :param callback: an SB3 callback given (as a copy) to every seed's ``learn``; it must pickle.
     :param load_best: return the best model loaded (else None: the leaderboard only).
     :param images: draw each seed's atlas and latent maps in its report.
-    :param hlsl_kwargs: HLSL's settings for every seed (``n_levels``, ``schedule``, any field of
-        ``HierarchyConfig`` / ``TrainSettings``), plain values only; and the report's
-        ``report_grid`` / ``atlas_grid``.
+    :param hlsl_kwargs: HLSL's keyword arguments for every seed (``n_levels``, ``schedule``, any field
+        of ``HierarchyConfig`` / ``TrainSettings``, ``extensions``), plain values or extension and
+        ``ScheduleConfig`` objects (saved as their configs); and the report's ``report_grid`` / ``atlas_grid``.
     :return: the leaderboard (a list of :class:`~sb3_hlsl.runs.leaderboard.SeedRecord`, best
         first) and the best model (None if no seed finished or ``load_best`` is False).
     """
@@ -266,8 +269,8 @@ def train_seeds(
     if resume and not holds_sweep(folder):
         raise SweepError(f"nothing to resume in {str(folder)!r}: it holds no multi-seed run (no {SWEEP_FILE})")
     if resume and known.get("spec"):  # the run's own settings, so new seeds match the old ones
-        spec = RunSpec(**{**known["spec"], "images": spec.images, "report_grid": spec.report_grid,
-                          "atlas_grid": spec.atlas_grid})
+        spec = RunSpec.from_dict(known["spec"], images=spec.images, report_grid=spec.report_grid,
+                                 atlas_grid=spec.atlas_grid)
     n_levels = spec.n_levels
     try:
         select = check_select(select, n_levels)
@@ -284,8 +287,7 @@ def train_seeds(
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write(folder / SWEEP_FILE, json.dumps({
         "env": spec.env_id, "seeds": all_seeds, "select": select, "backend": backend,
-        "spec": {"env_id": spec.env_id, "n_levels": spec.n_levels, "schedule": spec.schedule,
-                 "grid_points": spec.grid_points, "hlsl_kwargs": spec.hlsl_kwargs},
+        "spec": spec.to_dict(),
     }, indent=2) + "\n")
 
     tasks = []

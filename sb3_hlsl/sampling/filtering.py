@@ -17,7 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["FilterResult", "argmax_share_cap", "percentile_filter", "ratio_rule"]
+from sb3_hlsl.sampling.data import TrajectoryBatch
+from sb3_hlsl.sampling.level_sets import SetLayout
+
+__all__ = ["FilterResult", "argmax_share_cap", "filter_level_sets", "percentile_filter", "ratio_rule"]
 
 # Tolerance for floor(r_max * n): r_max = 0.9 is not exact in binary, so e.g. 0.9 * n could land a
 # hair below an integer; the rule is meant in exact arithmetic.
@@ -127,3 +130,46 @@ def percentile_filter(
         repulsion_keep=np.zeros(0, dtype=np.int64),
         cutoff=cutoff,
     )
+
+
+def filter_level_sets(
+    batch: TrajectoryBatch,
+    layout: SetLayout,
+    ratio: bool,
+    horizon: int,
+    argmax_percentile: float,
+    warm_percentile: float,
+) -> tuple[TrajectoryBatch, dict[str, float]]:
+    """Per start variant keep the long trajectories of a level >= 2 iteration; the from-reset cutoff caps the others.
+
+    Variant 0 (from reset) keeps by ``argmax_percentile``, the warm-up variants by ``warm_percentile``
+    capped by variant 0's cutoff. ``ratio``: the argmax/repulsion ratio rule (annealed iterations)
+    instead of the plain percentile. Returns the kept rows and what was kept (for the logs).
+    """
+    lengths = batch.lengths.numpy()
+    source = batch.source.numpy()
+    keep: list[np.ndarray] = []
+    cap: float | None = None
+    n_argmax = n_rep_kept = 0
+    for k in range(layout.n_variants):
+        a_idx, r_idx = layout.argmax_rows(source, k), layout.repulsion_rows(source, k)
+        pct = argmax_percentile if k == 0 else warm_percentile
+        if ratio:
+            res = ratio_rule(lengths[a_idx], lengths[r_idx], pct, horizon, cap=cap)
+        else:
+            res = percentile_filter(lengths[a_idx], pct, cap=cap)
+        if k == 0:
+            cap = res.cutoff
+        keep += [a_idx[res.argmax_keep], r_idx[res.repulsion_keep]]
+        n_argmax += len(res.argmax_keep)
+        n_rep_kept += len(res.repulsion_keep)
+    index = np.concatenate(keep)
+    argmax_rows = layout.is_argmax(source)
+    kept = {
+        "argmax": float(n_argmax),
+        "repulsion": float(n_rep_kept),
+        "cutoff": float(cap if cap is not None else 0.0),
+        "argmax_median_length": float(np.median(lengths[argmax_rows])),
+        "kept_mean_length": float(lengths[index].mean()) if len(index) else 0.0,
+    }
+    return batch.select(index), kept

@@ -14,8 +14,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from sb3_hlsl.envs.base import BatchEnvFactory
-from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.sampling.context import SamplingContext
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.rollout import rollout, warm_up_states
 
@@ -81,34 +80,29 @@ class SetLayout:
 
 
 def start_states(
-    variant: StartVariant,
-    n: int,
-    old: SkillHierarchy | None,
-    grid: Tensor,
-    env_factory: BatchEnvFactory,
-    rng: np.random.Generator,
-    generator: torch.Generator,
-    code_pool_size: int | None = None,
+    ctx: SamplingContext, variant: StartVariant, n: int
 ) -> tuple[np.ndarray | None, np.ndarray | None, int]:
     """Start states for ``n`` copies: (states, usable mask, warm-up env steps); (None, None, 0) for reset.
 
-    With ``variant.share`` < 1 only a random subset of the copies is warmed up (one old-model rollout
-    of that subset); the others are marked unusable, so they start from reset.
+    ``ctx.old`` runs the warm-ups on grid skills drawn by ``ctx.grid_codes``. With ``variant.share``
+    < 1 only a random subset of the copies is warmed up (one old-model rollout of that subset); the
+    others are marked unusable, so they start from reset.
     """
     if variant.warm_level is None:
         return None, None, 0
-    if old is None:
+    if ctx.old is None:
         raise ValueError(f"start variant {variant.name} needs an old model")
-    pool = grid.shape[0] if code_pool_size is None else min(code_pool_size, grid.shape[0])
-    codes = grid[torch.from_numpy(rng.integers(0, pool, size=n))]
+    codes = ctx.grid_codes(n)
     if variant.share >= 1.0:
-        return warm_up_states(old, variant.warm_level, codes, env_factory(n), variant.warm_top_steps, generator)
-    warm = np.flatnonzero(rng.random(n) < variant.share)  # the rows that start warm
+        return warm_up_states(
+            ctx.old, variant.warm_level, codes, ctx.env_factory(n), variant.warm_top_steps, ctx.generator
+        )
+    warm = np.flatnonzero(ctx.rng.random(n) < variant.share)  # the rows that start warm
     if len(warm) == 0:
         return None, None, 0
     states, ok, steps = warm_up_states(
-        old, variant.warm_level, codes[torch.from_numpy(warm)], env_factory(len(warm)), variant.warm_top_steps,
-        generator,
+        ctx.old, variant.warm_level, codes[torch.from_numpy(warm)], ctx.env_factory(len(warm)),
+        variant.warm_top_steps, ctx.generator,
     )
     all_states = np.zeros((n, states.shape[1]), dtype=states.dtype)
     usable = np.zeros(n, dtype=bool)
@@ -117,20 +111,14 @@ def start_states(
 
 
 def sample_level_sets(
-    hierarchy: SkillHierarchy,
+    ctx: SamplingContext,
     level: int,
     skills: Tensor,
     variants: Sequence[StartVariant],
     n_repulsion_sets: int,
-    env_factory: BatchEnvFactory,
-    rng: np.random.Generator,
-    generator: torch.Generator,
     *,
-    old: SkillHierarchy | None = None,
-    grid: Tensor | None = None,
     replace_prob: float = 0.0,
     repulsion_replace_prob: float = 0.0,
-    code_pool_size: int | None = None,
 ) -> tuple[TrajectoryBatch, int]:
     """Sample every set of an iteration; rows are labelled by :class:`SetLayout`.
 
@@ -154,14 +142,12 @@ def sample_level_sets(
     usable = np.zeros(total, dtype=bool)  # rows that start from a warm-up's end (the rest are reset)
     env_steps = 0
     if any(v.warm_level is not None for v in variants):
-        if grid is None:
+        if ctx.grid is None:
             raise ValueError("warm-up start variants need the latent grid to draw their old-model skills from")
         chunks: list[np.ndarray | None] = []
         for k, variant in enumerate(variants):
             rows = slice(k * per_variant * n, (k + 1) * per_variant * n)
-            s, ok, steps = start_states(
-                variant, per_variant * n, old, grid, env_factory, rng, generator, code_pool_size
-            )
+            s, ok, steps = start_states(ctx, variant, per_variant * n)
             env_steps += steps
             chunks.append(s)
             if ok is not None:
@@ -172,14 +158,14 @@ def sample_level_sets(
                 [c if c is not None else np.zeros((per_variant * n, state_dim)) for c in chunks]
             )
     batch, _ = rollout(
-        hierarchy,
+        ctx.hierarchy,
         level,
         z,
-        env_factory(total),
+        ctx.env_factory(total),
         replace_prob=prob,
         start_states=states,
         start_mask=None if states is None else usable,
-        generator=generator,
+        generator=ctx.generator,
     )
     batch.source = source
     return batch, env_steps + batch.n_steps

@@ -12,8 +12,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from sb3_hlsl.envs.base import BatchEnvFactory
-from sb3_hlsl.model.hierarchy import SkillHierarchy
+from sb3_hlsl.sampling.context import SamplingContext
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.repulsion import (
     REPULSION_RANKS,
@@ -43,14 +42,12 @@ def _pairs_batch(obs: Tensor, probs: Tensor, z: Tensor, n_sets: int) -> Trajecto
     )
 
 
-def random_action_pairs(
-    env_factory: BatchEnvFactory, n_sequences: int, n_pairs: int, n_actions: int, rng: np.random.Generator
-) -> tuple[TrajectoryBatch, int]:
+def random_action_pairs(ctx: SamplingContext, n_sequences: int, n_pairs: int) -> tuple[TrajectoryBatch, int]:
     """The first primitive data: from reset, ``n_pairs`` uniformly random actions (reset on a fall)."""
-    env = env_factory(n_sequences)
+    env, n_actions = ctx.env_factory(n_sequences), ctx.hierarchy.n_actions
     obs_np = env.reset()
     obs = torch.zeros(n_sequences, n_pairs, obs_np.shape[1])
-    actions = rng.integers(0, n_actions, size=(n_sequences, n_pairs))
+    actions = ctx.rng.integers(0, n_actions, size=(n_sequences, n_pairs))
     for t in range(n_pairs):
         obs[:, t] = torch.from_numpy(np.asarray(obs_np, dtype=np.float32))
         obs_np, terminated = env.step(actions[:, t])
@@ -63,14 +60,7 @@ def random_action_pairs(
 
 
 def nonbootstrap_pairs(
-    hierarchy: SkillHierarchy,
-    skills: Tensor,
-    filler_pool: Tensor,
-    n_sets: int,
-    env_factory: BatchEnvFactory,
-    rng: np.random.Generator,
-    n_rounds: int,
-    block: int,
+    ctx: SamplingContext, skills: Tensor, filler_pool: Tensor, n_sets: int, n_rounds: int, block: int
 ) -> tuple[TrajectoryBatch, int]:
     """Non-bootstrap sampler: per skill z*, rounds of [``block`` steps of z*, ``block`` of a filler].
 
@@ -82,32 +72,26 @@ def nonbootstrap_pairs(
     n = skills.shape[0]
     b = n_sets * n
     z = skills.repeat(n_sets, 1)  # (B, latent)
-    fillers = filler_pool[torch.from_numpy(rng.integers(0, filler_pool.shape[0], size=(b, n_rounds)))]
+    fillers = filler_pool[torch.from_numpy(ctx.rng.integers(0, filler_pool.shape[0], size=(b, n_rounds)))]
     # Per-step code schedule (B, n_rounds * 2 * block, latent): [z*] * block + [filler_r] * block per round.
     own = z[:, None, None, :].expand(b, n_rounds, block, -1)
     fill = fillers[:, :, None, :].expand(b, n_rounds, block, -1)
     codes = torch.stack((own, fill), dim=2).reshape(b, n_rounds * 2 * block, -1)
-    batch, _ = rollout(hierarchy, 1, codes, env_factory(b), mode="reset")
+    batch, _ = rollout(ctx.hierarchy, 1, codes, ctx.env_factory(b), mode="reset")
     keep = torch.arange(n_rounds) * 2 * block
     # At these positions z* is the acting code, so the rollout's own probabilities are the labels.
     return _pairs_batch(batch.observations[:, keep], batch.probs[:, keep], z, n_sets), b * codes.shape[1]
 
 
 def bootstrap_pairs(
-    hierarchy: SkillHierarchy,
-    old: SkillHierarchy,
+    ctx: SamplingContext,
     skills: Tensor,
     n_sets: int,
     bootstrap_level: int,
-    grid: Tensor,
-    env_factory: BatchEnvFactory,
-    rng: np.random.Generator,
-    generator: torch.Generator,
     *,
     buffer_len: int,
     level2_share: float,
     random_split: bool = True,
-    code_pool_size: int | None = None,
 ) -> tuple[TrajectoryBatch, int, np.ndarray]:
     """Bootstrap sampler: pairs in states the old hierarchy visits, labelled by the new primitive.
 
@@ -119,9 +103,11 @@ def bootstrap_pairs(
 
     :param random_split: fix e: choose the level-2 copies at random instead of the first 40% of
         the grid-ordered skill list (which correlates with the first latent coordinate).
-    :param code_pool_size: draw the old-model grid codes from the first ``code_pool_size`` grid
-        points (the reference's bug d); None = the full grid.
+    ``ctx.old`` runs the rollouts on grid skills drawn by ``ctx.grid_codes`` (bug d lives there).
     """
+    hierarchy, old, rng = ctx.hierarchy, ctx.old, ctx.rng
+    if old is None:
+        raise ValueError("the bootstrap sampler needs the frozen old model (SamplingContext.old)")
     n = skills.shape[0]
     b = n_sets * n
     z = skills.repeat(n_sets, 1)
@@ -136,15 +122,14 @@ def bootstrap_pairs(
     filled = np.zeros(b, dtype=np.int64)
     ends: list[list[int]] = [[] for _ in range(b)]
     env_steps = 0
-    pool = grid.shape[0] if code_pool_size is None else min(code_pool_size, grid.shape[0])
     for level in np.unique(uses_level):
         rows = np.flatnonzero(uses_level == level)
-        env = env_factory(len(rows))
+        env = ctx.env_factory(len(rows))
         t_axis = np.arange(old.horizon(int(level)))
         while (filled[rows] < buffer_len).any():
             active = filled[rows] < buffer_len
-            codes = grid[torch.from_numpy(rng.integers(0, pool, size=len(rows)))]
-            batch, _ = rollout(old, int(level), codes, env, active=active, generator=generator)
+            codes = ctx.grid_codes(len(rows))
+            batch, _ = rollout(old, int(level), codes, env, active=active, generator=ctx.generator)
             env_steps += batch.n_steps
             lengths = batch.lengths.numpy()
             start = filled[rows]

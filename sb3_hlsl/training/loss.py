@@ -16,12 +16,14 @@ rest state").  :func:`loss_position_weights` gives them weight 0 unless ``mask_p
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
 from torch import Tensor
 
 __all__ = [
+    "LossShaping",
     "LossTerms",
     "default_tail_length",
     "elbo_loss",
@@ -99,6 +101,18 @@ def loss_position_weights(
     if not mask_padding:
         normal = normal | ~valid  # reference: padding enters with normal weight
     return normal.float(), tail.float()
+
+
+@dataclass(frozen=True)
+class LossShaping:
+    """How a level's ELBO weighs its KL term; extensions set it (the defaults are the paper's ELBO).
+
+    :param free_bits: per-dimension KL floor in nats (:func:`kl_free_bits`); 0: none.
+    :param beta_target: the KL weight the logistic annealing rises to and the constant phases use.
+    """
+
+    free_bits: float = 0.0
+    beta_target: float = 1.0
 
 
 class LossTerms(NamedTuple):

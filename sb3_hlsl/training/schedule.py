@@ -81,7 +81,6 @@ def build_schedule(
     n_levels: int = 3,
     n_cycles: int = 4,
     n_level2_cycles: int = 2,
-    late_repulsion: bool = False,
 ) -> list[Phase]:
     """The reference schedule's shape for ``n_levels`` levels.
 
@@ -89,11 +88,6 @@ def build_schedule(
     every new top level k >= 3: level k, and ``n_cycles`` full cycles [primitive, levels 2..k-1,
     level k], all lower levels bootstrapped on level k. Cycles 0-1 anneal, later ones are short and
     constant (docs/algorithm.md, section 4). ``build_schedule(3)`` is the reference's 19 phases.
-
-    ``late_repulsion`` (not in the paper; docs/deviations.md, section 5): the later full cycles keep
-    the early cycles' repulsion iterations (2 at the primitive and middle levels, 3 at the top)
-    instead of none, so exploration data keep reaching every level to the end; their KL weight stays
-    at 1 (``beta_const`` / ``consolidate`` are unchanged). False is the reference.
     """
     if n_levels < 1:
         raise ValueError(f"n_levels must be >= 1, got {n_levels}")
@@ -108,13 +102,12 @@ def build_schedule(
     for top in range(3, n_levels + 1):
         phases.append(Phase(level=top, iterations=4, annealed_iterations=3))
         for i in range(n_cycles):
-            early = i <= 1
-            explore = early or late_repulsion  # the cycle samples repulsion data
+            early = i <= 1  # the early cycles anneal, with repulsion data
             phases.append(
                 Phase(
                     level=1,
                     iterations=5 if early else 3,
-                    annealed_iterations=2 if explore else 0,
+                    annealed_iterations=2 if early else 0,
                     bootstrap=top,
                     beta_const=not early,
                     cycle=cycle_index,
@@ -125,7 +118,7 @@ def build_schedule(
                     Phase(
                         level=middle,
                         iterations=5 if early else 3,
-                        annealed_iterations=2 if explore else 0,
+                        annealed_iterations=2 if early else 0,
                         bootstrap=top,
                         consolidate=True,
                         old_model="cycle_start",
@@ -136,7 +129,7 @@ def build_schedule(
                 Phase(
                     level=top,
                     iterations=7 if early else 5,
-                    annealed_iterations=3 if explore else 0,
+                    annealed_iterations=3 if early else 0,
                     consolidate=True,
                     cycle=cycle_index,
                 )
@@ -205,32 +198,70 @@ def as_schedule(schedule: Sequence[Phase | Mapping[str, Any]] | Iterable[Phase],
     return phases
 
 
-def resolve_schedule(
-    schedule: str | Sequence[Phase | Mapping[str, Any]],
-    n_levels: int,
-    n_cycles: int | None = None,
-    n_level2_cycles: int | None = None,
-    late_repulsion: bool = False,
-) -> list[Phase]:
-    """A schedule name ("default", "quick") or a list of phases -> a validated list of phases.
+SCHEDULE_NAMES = ("default", "quick")
 
-    ``n_cycles`` / ``n_level2_cycles`` / ``late_repulsion`` shape the "default" schedule (None:
-    :func:`build_schedule`'s values); with another schedule ``late_repulsion`` is an error.
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """Which named schedule to run, and its shape: the one home of the schedule's knobs.
+
+    :param name: "default" (the reference's schedule, :func:`build_schedule`) or "quick" (every
+        level, one short iteration a phase: :func:`quick_schedule`).
+    :param n_cycles: "default" only: full cycles per new top level (None: the reference's 4).
+    :param n_level2_cycles: "default" only: primitive/level-2 cycles before level 3 (None: the reference's 2).
     """
-    if not isinstance(late_repulsion, bool):
-        raise TypeError(f"late_repulsion must be True or False, got {late_repulsion!r}")
-    if late_repulsion and not (isinstance(schedule, str) and schedule == "default"):
-        raise ValueError(
-            "late_repulsion shapes the 'default' schedule only; in a list of phases set each phase's "
-            "annealed_iterations instead"
-        )
-    if isinstance(schedule, str):
-        if schedule == "default":
-            shape = {k: v for k, v in (("n_cycles", n_cycles), ("n_level2_cycles", n_level2_cycles)) if v is not None}
-            return build_schedule(n_levels, **shape, late_repulsion=late_repulsion)
-        if schedule == "quick":
+
+    name: str = "default"
+    n_cycles: int | None = None
+    n_level2_cycles: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in SCHEDULE_NAMES:
+            raise ValueError(f"unknown schedule {self.name!r}: use 'default', 'quick' or a list of Phase entries")
+        for field in ("n_cycles", "n_level2_cycles"):
+            value = getattr(self, field)
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"ScheduleConfig.{field} must be None or an integer >= 0, got {value!r}")
+            if self.name != "default":
+                raise ValueError(f"ScheduleConfig.{field} shapes the 'default' schedule only, not {self.name!r}")
+
+    def phases(self, n_levels: int) -> list[Phase]:
+        """The schedule's phases for ``n_levels`` levels."""
+        if self.name == "quick":
             return quick_schedule(n_levels)
-        raise ValueError(f"unknown schedule {schedule!r}: use 'default', 'quick' or a list of Phase entries")
+        shape = {k: v for k, v in (("n_cycles", self.n_cycles), ("n_level2_cycles", self.n_level2_cycles))
+                 if v is not None}
+        return build_schedule(n_levels, **shape)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def as_schedule_config(schedule: object) -> ScheduleConfig | None:
+    """A schedule name, a :class:`ScheduleConfig` or its dict as a config; None for a list of phases."""
+    if isinstance(schedule, ScheduleConfig):
+        return schedule
+    if isinstance(schedule, str):
+        return ScheduleConfig(schedule)
+    if isinstance(schedule, Mapping):
+        unknown = sorted(set(schedule) - set(ScheduleConfig.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"ScheduleConfig has no field(s) {unknown}; its fields are "
+                             f"{list(ScheduleConfig.__dataclass_fields__)}")
+        return ScheduleConfig(**schedule)
+    return None
+
+
+def resolve_schedule(
+    schedule: str | ScheduleConfig | Mapping[str, Any] | Sequence[Phase | Mapping[str, Any]],
+    n_levels: int,
+) -> list[Phase]:
+    """A schedule name ("default", "quick"), a :class:`ScheduleConfig` or a list of phases -> validated phases."""
+    config = as_schedule_config(schedule)
+    if config is not None:
+        return config.phases(n_levels)
     if not isinstance(schedule, Sequence):
-        raise TypeError(f"schedule must be a name or a list of phases, got {type(schedule).__name__}")
+        raise TypeError(f"schedule must be a name, a ScheduleConfig or a list of phases, got {type(schedule).__name__}")
     return as_schedule(cast("list[Phase | Mapping[str, Any]]", list(schedule)), n_levels)

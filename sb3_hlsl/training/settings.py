@@ -3,7 +3,8 @@
 This dataclass is the one home of every algorithm setting and its default: ``HLSL`` takes it as
 ``settings=TrainSettings(...)`` or builds it from flat keyword arguments named by its fields.
 The ``fix_*`` flags select the fixed behaviour for the reference bugs listed in
-``docs/deviations.md`` (all True by default; False replicates the reference).
+``docs/deviations.md`` (all True by default; False replicates the reference). Options beyond the
+paper are not settings but extensions (:mod:`sb3_hlsl.extensions`).
 """
 
 from __future__ import annotations
@@ -40,43 +41,16 @@ class TrainSettings:
         bootstrapped selection rollout (3, i.e. 147 steps at level 3).
     :param warmup_top_steps: top-level periods of the bootstrap-level warm-ups of the level >= 2
         variants (4 and 7, i.e. 196 and 343 steps at level 3).
+
+    Reference-bug fixes (docs/deviations.md, section 1), grouped at the end: True (the default)
+    fixes the bug, False replicates the reference (:meth:`with_reference_bugs` sets all five):
+
     :param fix_mask_padding: bug a, mask padded positions out of the loss.
     :param fix_cap_edge_flips: bug b, cap the bootstrap edge flips at the 10 edge slots.
     :param fix_full_grid_draws: bug d, draw warm-up grid codes over the full grid and drop a random
         surplus of the resampled list instead of its trailing grid points.
     :param fix_random_bootstrap_split: bug e, randomise which skills use level-2 bootstrap states.
     :param skip_discarded_sampling: bug g, do not sample data that would be thrown away.
-    :param free_bits: per-dimension KL floor ("free bits", nats) of the ELBO at levels >= 2: each
-        latent dimension's KL counts as ``max(KL_d, free_bits)``, so the loss stops pushing a
-        dimension's posterior onto the prior below it, against the collapse of one dimension
-        (docs/deviations.md). The skill selection's KL is never clamped. 0: the reference (its KL
-        tolerance is 0).
-    :param free_bits_top_level: the highest level ``free_bits`` applies to (levels 2 .. this one);
-        None: every level >= 2. ``2`` keeps level 2's dimensions alive and leaves level 3 the
-        reference's loss (docs/deviations.md).
-    :param beta_target: the weight of the KL term at levels >= 2 once annealed (the logistic schedule
-        rises to it; the constant phases use it): below 1 the ELBO trades less information for
-        prior fit, against the collapse of one dimension (docs/deviations.md). 1: the reference.
-    :param warm_start_share: share of the rollouts of a level >= 2 phase that is not bootstrapped
-        (every phase of the top level, and level 2 before level 3 exists) that start where a random
-        grid skill of the same level (the phase-start model, its full horizon) left the cart,
-        instead of from reset. Those phases otherwise never see a state another skill handed
-        over, which is what chaining skills through ``SkillWrapper`` asks of them
-        (docs/deviations.md). The data size is unchanged. 0: the reference (from reset only).
-    :param diversity_weight: at levels >= 2, the skill selection's log weights also get
-        ``diversity_weight * novelty``, the rarity of each skill's behaviour (its travel and speed
-        over the shortest candidate's span) among the scored skills
-        (:func:`~sb3_hlsl.sampling.selection.behaviour_novelty`), so rare behaviours keep getting
-        data; 1 makes the selection about uniform over behaviours.
-        Needs an env that declares a position (CartPole-mod does); elsewhere it is an error.
-        0: the reference (docs/deviations.md).
-    :param composition_guard: in the primitive retrainings (level-1 phases bootstrapped on a higher
-        level), undo an iteration whose new primitives leave level 2 less than this share of its
-        success at the phase start (level 2's grid, argmax from fixed reset states). A primitive
-        retraining can break what level 2 composes while every 7-step primitive still succeeds
-        (phase 10 of 2 of 4 default runs, healed by the next level-2 phase; and 2 option runs,
-        never healed: docs/benchmarks.md). The undone iteration's data are trained on again.
-        0: off, the reference (docs/deviations.md).
     """
 
     grid_points_per_dim: int = 20
@@ -99,17 +73,12 @@ class TrainSettings:
     length_floor_ratio: float = 5.0 / 7.0
     selection_warmup_top_steps: int = 3
     warmup_top_steps: tuple[int, ...] = (4, 7)
+    # --- reference-bug fixes: True fixes the bug, False replicates the reference ---
     fix_mask_padding: bool = True
     fix_cap_edge_flips: bool = True
     fix_full_grid_draws: bool = True
     fix_random_bootstrap_split: bool = True
     skip_discarded_sampling: bool = True
-    free_bits: float = 0.0
-    free_bits_top_level: int | None = None
-    beta_target: float = 1.0
-    warm_start_share: float = 0.0
-    diversity_weight: float = 0.0
-    composition_guard: float = 0.0
 
     def __post_init__(self) -> None:
         positive_ints = (
@@ -126,19 +95,9 @@ class TrainSettings:
         for name in ("learning_rate", "grad_clip_value", "grad_clip_norm"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio", "warm_start_share",
-                     "composition_guard"):
+        for name in ("bootstrap_level2_share", "repulsion_prob", "length_floor_ratio"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
-        if not self.free_bits >= 0.0:
-            raise ValueError(f"free_bits must be >= 0 (nats per latent dimension), got {self.free_bits!r}")
-        if not self.diversity_weight >= 0.0:
-            raise ValueError(f"diversity_weight must be >= 0, got {self.diversity_weight!r}")
-        if not 0.0 < self.beta_target <= 1.0:
-            raise ValueError(f"beta_target must be in (0, 1], got {self.beta_target!r}")
-        top = self.free_bits_top_level
-        if top is not None and (isinstance(top, bool) or not isinstance(top, int) or top < 2):
-            raise ValueError(f"free_bits_top_level must be None or a level >= 2, got {top!r}")
         for name in ("argmax_percentile", "warm_percentile"):
             if not 0.0 <= getattr(self, name) <= 100.0:
                 raise ValueError(f"{name} must be in [0, 100], got {getattr(self, name)!r}")
@@ -149,3 +108,15 @@ class TrainSettings:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def with_reference_bugs(cls, **fields: Any) -> TrainSettings:
+        """The reference implementation's behaviour: every ``fix_*`` flag (and ``skip_discarded_sampling``) False."""
+        return cls(**{**dict.fromkeys(REFERENCE_BUG_FIXES, False), **fields})
+
+
+#: the fields that fix the reference's bugs (docs/deviations.md, section 1); all True by default
+REFERENCE_BUG_FIXES = (
+    "fix_mask_padding", "fix_cap_edge_flips", "fix_full_grid_draws", "fix_random_bootstrap_split",
+    "skip_discarded_sampling",
+)

@@ -13,7 +13,8 @@ from torch import Tensor
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.training.beta import BetaMode, BetaSchedule, n_batches
-from sb3_hlsl.training.loss import default_tail_length, elbo_loss, kl_free_bits, loss_position_weights
+from sb3_hlsl.training.loss import LossShaping, default_tail_length, elbo_loss, kl_free_bits, loss_position_weights
+from sb3_hlsl.training.settings import TrainSettings
 
 StepHook = Callable[[dict[str, float]], None]
 
@@ -198,25 +199,23 @@ def train_vae(
     beta_mode: BetaMode,
     optimizer: torch.optim.Optimizer,
     generator: torch.Generator,
-    *,
-    batch_size: int,
-    clip_value: float,
-    clip_norm: float,
-    mask_padding: bool,
-    free_bits: float,
-    beta_target: float,
+    settings: TrainSettings,
+    shaping: LossShaping,
     on_step: StepHook | None = None,
 ) -> TrainStats:
     """Train level ``level`` on ``data`` for ``epochs`` epochs (reshuffled each epoch).
 
-    The keyword settings have no defaults here: their one home is :class:`~sb3_hlsl.training.settings.TrainSettings`.
-
-    Beta follows ``beta_mode`` ("logistic" restarts at every call and rises to ``beta_target``; "const"
-    is ``beta_target``, 1 in the reference). Each step clips
-    gradients element-wise to [-clip_value, clip_value], then to global norm ``clip_norm``.
+    ``settings`` gives the minibatch size, the gradient clipping and the padding mask; ``shaping``
+    the KL floor and weight. Beta follows ``beta_mode`` ("logistic" restarts at every call and rises
+    to ``shaping.beta_target``; "const" is ``shaping.beta_target``, 1 in the reference). Each step
+    clips gradients element-wise to [-grad_clip_value, grad_clip_value], then to global norm
+    ``grad_clip_norm``.
     Raises :class:`NonFiniteLossError` BEFORE the optimiser step if the loss or a gradient is not
     finite, so the parameters stay the last good ones.
     """
+    batch_size, mask_padding = settings.batch_size, settings.fix_mask_padding
+    clip_value, clip_norm = settings.grad_clip_value, settings.grad_clip_norm
+    free_bits = shaping.free_bits if level >= 2 else 0.0
     n = len(data)
     if n == 0:
         raise ValueError(f"level-{level} training got an empty data set (every trajectory was filtered out)")
@@ -230,7 +229,7 @@ def train_vae(
         None if level == 1 else data.lengths, horizon, default_tail_length(level), mask_padding
     )
     per_epoch = n_batches(n, batch_size)
-    schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size, target=beta_target)
+    schedule = BetaSchedule.for_training(n, epochs, mode=beta_mode, batch_size=batch_size, target=shaping.beta_target)
     params = [p for group in optimizer.param_groups for p in group["params"]]
     adam = AdamStep(optimizer)
     stats = TrainStats()

@@ -7,8 +7,8 @@ whole budget curve (return against primitive steps). Agent settings are
 ``sb3_hlsl.skill_agent_kwargs(env, algo, n_envs)`` (the project's recommendation) updated with
 ``--set key=value`` (values parsed as Python literals), so a tuning result is re-run as::
 
-    python benchmarks/bench_skill_agents.py --models runs/sweep/seed_*/model.zip --algo SAC --levels 1 \\
-        --task CartPole-mod-hold --seeds 5 --jobs 2 --out benchmarks/results/skill_agents/sac_l1_hold
+    python experiments/bench_skill_agents.py --models runs/sweep/seed_*/model.zip --algo SAC --levels 1 \\
+        --task CartPole-mod-hold --seeds 5 --jobs 2 --out experiments/results/skill_agents/sac_l1_hold
 
 ``--levels 0`` is the flat agent on primitive actions (Discrete(2)), with SB3's defaults unless
 ``--set`` says otherwise (PPO or DQN). ``--decision-steps`` overrides the wrapper's skill_steps,

@@ -7,7 +7,7 @@ varies one wrapper option at a time, the others at their defaults:
 - the decision interval (``skill_steps``): how many primitive steps a chosen skill runs;
 - the latent scale (``latent_scale``): z = scale * a, the part of the latent square the box covers.
 
-    python benchmarks/bench_wrapper_options.py runs/sweep/seed_*/model.zip --out benchmarks/results/wrapper_options
+    python experiments/bench_wrapper_options.py runs/sweep/seed_*/model.zip --out experiments/results/wrapper_options
 
 Writes ``<out>/options.json`` and ``<out>/options.md``: the hold return (3 reset seeds) as a share
 of the primitive planner's.

@@ -31,8 +31,8 @@ PPO hyper-parameters (one rule for all agents; N = primitive steps per agent ste
 
 Usage::
 
-    python benchmarks/bench_downstream.py --budget 20000 --seeds 2            # smoke run, a few minutes
-    python benchmarks/bench_downstream.py --model runs/bench_model/hlsl.zip --jobs 2   # the real thing
+    python experiments/bench_downstream.py --budget 20000 --seeds 2            # smoke run, a few minutes
+    python experiments/bench_downstream.py --model runs/bench_model/hlsl.zip --jobs 2   # the real thing
 
 Writes ``<out>/downstream.json`` (every run, its learning curve and the summary; rewritten after
 each run, so a long run can be inspected) and ``<out>/downstream_curves.png``, and prints a table
@@ -306,7 +306,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                                                       "say little about real skills)")
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (each uses one torch thread)")
-    parser.add_argument("--out", default="benchmarks/results/downstream")
+    parser.add_argument("--out", default="experiments/results/downstream")
     parser.add_argument("--from-json", default=None, help="only re-print the table and re-draw the plot of a "
                                                           "finished run's downstream.json (into --out)")
     args = parser.parse_args(argv)

@@ -2,8 +2,8 @@
 
 ::
 
-    python benchmarks/bench_repertoire.py /tmp/bench_seeds/seed_*/model.zip \\
-        --json benchmarks/results/repertoire/default_seeds0-3.json
+    python experiments/bench_repertoire.py runs/bench_seeds/seed_*/model.zip \\
+        --json experiments/results/repertoire/default_seeds0-3.json
 
 Each model is measured with :func:`sb3_hlsl.evaluation.repertoire.repertoire_metrics` and every
 default (4 x 4 probe grid x 40 random reset states, warm states, a 9 x 9 grid of the wrapper's
@@ -18,7 +18,7 @@ import pathlib
 import time
 
 from sb3_hlsl import HLSL
-from sb3_hlsl.evaluation.repertoire import repertoire_metrics
+from sb3_hlsl.evaluation.repertoire import ProbeConfig, repertoire_metrics
 
 #: issue 12's goals: (key, comparison, threshold, levels it applies to)
 GOALS = (
@@ -55,7 +55,8 @@ def main() -> None:
         for level in range(1, model.n_levels + 1):
             started = time.perf_counter()
             scale = {} if args.latent_scale is None else {"latent_scale": args.latent_scale}
-            values = repertoire_metrics(model.hierarchy, level, args.env, seed=args.seed, **scale).to_dict()
+            config = ProbeConfig(seed=args.seed, **scale)
+            values = repertoire_metrics(model.hierarchy, level, args.env, config).to_dict()
             values["seconds"] = time.perf_counter() - started
             rows.append({"model": path, **values, "level": level})
     print("| model | level | " + " | ".join(COLUMNS) + " | s |")

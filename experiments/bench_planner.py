@@ -4,7 +4,7 @@ For every model, :func:`sb3_hlsl.planning.skill_expressivity` on the hold (3 m) 
 tasks, ``--episodes`` reset seeds each, plus the planner on the sparse travel task (to +-10 m) at
 every level. Also times a full level-2 hold episode (the "seconds, not minutes" target).
 
-    python benchmarks/bench_planner.py runs/sweep/seed_*/model.zip --out benchmarks/results/planner
+    python experiments/bench_planner.py runs/sweep/seed_*/model.zip --out experiments/results/planner
 
 Writes ``<out>/planner.json`` and ``<out>/planner.md`` (one row per model and level).
 """

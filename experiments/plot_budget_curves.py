@@ -4,8 +4,8 @@ Reads ``runs.json`` files written by ``bench_skill_agents.py`` (each run evaluat
 100k, 200k ... primitive steps) and draws the mean over runs with the min-max band, plus
 horizontal lines for fixed references (the LQR controller, planners)::
 
-    python benchmarks/plot_budget_curves.py --out docs/images/budget_curves_hold.png \\
-        --runs "SAC L1=benchmarks/results/skill_agents/sac_l1_hold_seed0/runs.json" ... \\
+    python experiments/plot_budget_curves.py --out docs/images/budget_curves_hold.png \\
+        --runs "SAC L1=experiments/results/skill_agents/sac_l1_hold_seed0/runs.json" ... \\
         --line "LQR controller=905"
 """
 

@@ -6,12 +6,12 @@ scores the trial by the mean final greedy return over the models. TPE sampler (s
 stored in ``<out>/study.db`` so an interrupted study resumes with the same command. The sampled
 values are what ``--set`` of ``bench_skill_agents.py`` takes, so the best trial re-runs as::
 
-    python benchmarks/bench_skill_agents.py --set gradient_steps=8 learning_rate=0.0007 ... --seeds 5
+    python experiments/bench_skill_agents.py --set gradient_steps=8 learning_rate=0.0007 ... --seeds 5
 
 Needs Optuna (``pip install -e ".[tune]"``). Usage::
 
-    python benchmarks/tune_skill_agents.py --algo SAC --level 2 --models A.zip B.zip --budget 100000 \\
-        --trials 12 --out benchmarks/results/tuning/sac_l2_hold
+    python experiments/tune_skill_agents.py --algo SAC --level 2 --models A.zip B.zip --budget 100000 \\
+        --trials 12 --out experiments/results/tuning/sac_l2_hold
 
 Writes ``<out>/trials.json`` (every trial's settings, per-model returns and seconds) after each trial.
 """

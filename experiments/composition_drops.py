@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/composition_drops.py --old runs/old/seed_* --new runs/new/seed_* --json drops.json
+    python experiments/composition_drops.py --old runs/old/seed_* --new runs/new/seed_* --json drops.json
 
 Each RUN folder needs the per-phase checkpoints of a default-schedule run
 (``RUN/checkpoints/phase_XX_levelL.zip``, as ``checkpoint_dir`` or ``sb3-hlsl train`` write
@@ -24,19 +24,15 @@ import argparse
 import glob
 import json
 import re
-import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from compare_quality import _ranks, _splits
-
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs import make_batch_env
+from sb3_hlsl.evaluation.statistics import rank_sum_p
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
 from sb3_hlsl.training.diagnostics import metrics_from_batch
@@ -66,18 +62,6 @@ def run_drops(run: str, grid: torch.Tensor) -> dict:
     drops = [b - a for b, a in phases.values()]
     below_half = sum(a < 0.5 * b for b, a in phases.values())
     return {"run": run, "phases": phases, "largest_drop": max(drops), "below_half": below_half}
-
-
-def rank_sum_p(old: np.ndarray, new: np.ndarray) -> tuple[float, float]:
-    """(one-sided p that ``new`` is larger, two-sided p) of the exact permutation rank-sum test."""
-    pooled = np.concatenate([old, new])
-    masks = _splits(len(pooled), len(new), np.random.default_rng(0))
-    ranks = _ranks(pooled)
-    observed = ranks[len(old):].sum()
-    sums = masks @ ranks
-    centre = len(new) * (len(pooled) + 1) / 2
-    return (float(np.mean(sums >= observed - 1e-9)),
-            float(np.mean(np.abs(sums - centre) >= abs(observed - centre) - 1e-9)))
 
 
 def main() -> None:

@@ -1,0 +1,40 @@
+"""Free bits: a per-dimension KL floor in the ELBO of levels >= 2 (not in the paper)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from sb3_hlsl.extensions.base import Extension, ExtensionError, register_extension
+from sb3_hlsl.training.loss import LossShaping
+
+
+@register_extension
+@dataclass
+class FreeBits(Extension):
+    """Each latent dimension's KL term counts as ``max(KL_d, nats)``.
+
+    Below the floor a dimension's KL has no gradient, so the loss stops pushing its posterior onto
+    the prior: a guard against the collapse of one latent dimension. The skill selection's KL is
+    never clamped. The reference's KL tolerance is 0, i.e. no extension (docs/deviations.md).
+
+    :param nats: the floor, in nats per latent dimension (> 0).
+    :param top_level: the highest level it applies to (levels 2 .. ``top_level``); None: every level >= 2.
+    """
+
+    name = "free_bits"
+
+    nats: float = 1.0
+    top_level: int | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.nats, bool) or not isinstance(self.nats, int | float) or not self.nats > 0:
+            raise ExtensionError(f"FreeBits.nats must be > 0 (nats per latent dimension), got {self.nats!r}")
+        self.nats = float(self.nats)
+        top = self.top_level
+        if top is not None and (isinstance(top, bool) or not isinstance(top, int) or top < 2):
+            raise ExtensionError(f"FreeBits.top_level must be None or a level >= 2, got {top!r}")
+
+    def loss_shaping(self, level: int, shaping: LossShaping) -> LossShaping:
+        if level < 2 or (self.top_level is not None and level > self.top_level):
+            return shaping
+        return replace(shaping, free_bits=self.nats)
