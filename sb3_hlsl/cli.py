@@ -39,8 +39,6 @@ from collections.abc import Sequence
 from typing import Any, NoReturn
 
 from sb3_hlsl.evaluation.atlas import DEFAULT_ATLAS_POINTS
-from sb3_hlsl.extensions import EXTENSIONS
-from sb3_hlsl.extensions.base import field_names
 from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.runs.folder import (
     CHECKPOINTS,
@@ -53,6 +51,7 @@ from sb3_hlsl.runs.folder import (
     open_run,
     read_run_file,
 )
+from sb3_hlsl.runs.overrides import add_override_arguments
 from sb3_hlsl.training.diagnostics import DEFAULT_GRID_POINTS
 from sb3_hlsl.training.schedule import QUICK_SETTINGS
 from sb3_hlsl.training.settings import TrainSettings
@@ -142,16 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--max-retries", type=int, default=2,
                        help="Ray backend: times a seed whose worker died is retried from its latest checkpoint "
                        "(default %(default)s)")
-    settings = train.add_argument_group(
-        "settings and extensions (every sweep of the docs runs from here)",
-        "--set takes a field of HierarchyConfig or TrainSettings (--set batch_size=16), of the schedule "
-        "(--set schedule.n_cycles=2) or of an extension, which the run then uses (--set free_bits.nats=1.0). "
-        "Extensions: " + ", ".join(f"{name} ({', '.join(field_names(cls))})" for name, cls in sorted(EXTENSIONS.items()))
-        + ". Values are JSON (16, 1e-3, true, null, [4, 7]); the dataclasses check them.")
-    settings.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
-                          help="one setting; repeat for more, e.g. --set free_bits.nats=1.0 --set free_bits.top_level=2")
-    settings.add_argument("--extension", action="append", default=[], metavar="NAME", dest="extensions",
-                          help="use an extension with its default fields, e.g. --extension composition_guard")
+    add_override_arguments(train)
     adv = train.add_argument_group("advanced (small values make fast smoke runs)")
     adv.add_argument("--grid-points", type=_positive, default=None,
                      help=f"training grid points per latent dimension (default {TrainSettings().grid_points_per_dim}; "

@@ -5,7 +5,7 @@ whole skill: 7, 49 or 490 primitive steps at levels 1-3. With PPO's default ``n_
 single rollout is then 100k primitive steps at level 2 and 1M at level 3, so a normal budget gets a
 handful of updates; and ``gamma=0.99`` per *skill* discounts a reward 490 steps away as if it came
 after one. :func:`skill_agent_kwargs` rescales what depends on the time step, with values measured
-on the position-hold task (docs/downstream.md; ``benchmarks/tune_skill_agents.py`` re-derives them):
+on the position-hold task (docs/downstream.md; ``experiments/tune_skill_agents.py`` re-derives them):
 
 - **discount**: a fixed discount per *primitive* step, ``gamma_step``, so the agent's
   ``gamma = gamma_step ** skill_steps``: SAC 0.99 per 7 primitive steps (``0.99 ** (1/7)``), PPO

@@ -21,7 +21,6 @@ from sb3_hlsl.sampling.repulsion import (
     flip_actions,
 )
 from sb3_hlsl.sampling.selection import (
-    behaviour_novelty,
     latent_grid,
     length_floor,
     logsumexp,
@@ -612,27 +611,5 @@ def test_free_bits_floor_each_dimension_and_zero_is_the_reference():
         TrainSettings(free_bits=-0.5)
 
 
-# ------------------------------------------------------------------------------------ behaviour novelty
-def test_behaviour_novelty_ranks_the_rare_behaviour_first():
-    rng = np.random.default_rng(0)
-    drifting = np.stack([rng.normal(-10.0, 0.5, 60), rng.normal(-1.0, 0.05, 60)], axis=1)  # (60, 2)
-    still = np.array([[0.0, 0.0], [0.1, 0.01]])  # two skills that hold still
-    novelty = behaviour_novelty(np.concatenate([drifting, still]))
-    assert novelty.shape == (62,) and novelty.min() == 0.0
-    assert set(np.argsort(novelty)[-2:]) == {60, 61}  # the two still skills are the rarest
-    assert novelty[60:].min() > novelty[:60].max()
-    # in log weights, w = 1 gives the still pair about as much weight as the whole drifting cluster
-    weights = np.exp(novelty - novelty.max())
-    assert weights[60:].sum() > 0.2 * weights.sum()
 
 
-def test_behaviour_novelty_without_spread_is_zero_and_bad_input_is_refused():
-    assert np.array_equal(behaviour_novelty(np.ones((5, 2))), np.zeros(5))
-    one_feature = behaviour_novelty(np.array([0.0, 0.0, 0.0, 5.0]))  # 1-D input: one feature
-    assert one_feature.argmax() == 3
-    # a constant column is ignored: the result is that of the other column alone
-    x = np.array([0.0, 1.0, 1.1, 4.0])
-    np.testing.assert_allclose(behaviour_novelty(np.stack([x, np.full(4, 7.0)], axis=1)), behaviour_novelty(x))
-    assert np.array_equal(behaviour_novelty(np.zeros((1, 2))), np.zeros(1))
-    with pytest.raises(ValueError, match="finite"):
-        behaviour_novelty(np.array([0.0, np.nan]))

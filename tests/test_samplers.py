@@ -17,7 +17,9 @@ import torch
 import sb3_hlsl.sampling.level_sets as level_sets_mod
 import sb3_hlsl.sampling.primitive as primitive_mod
 from sb3_hlsl.envs import BatchCartPoleMod
+from sb3_hlsl.extensions import WarmStart
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
+from sb3_hlsl.sampling.context import SamplingContext
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.level_sets import FROM_RESET, StartVariant, sample_level_sets
 from sb3_hlsl.sampling.primitive import (
@@ -55,6 +57,11 @@ def grid() -> torch.Tensor:
     return torch.from_numpy(latent_grid(4, 2))  # 16 codes
 
 
+def context(hierarchy, env_factory, rng, generator=None, **fields) -> SamplingContext:
+    """The samplers' context: the model, env copies and random streams of one test."""
+    return SamplingContext(hierarchy, env_factory, rng, generator or torch.Generator().manual_seed(0), **fields)
+
+
 def env_factory(first_seed: int = 100):
     """A batch-env factory that seeds every env it makes differently (and reproducibly)."""
     seeds = itertools.count(first_seed)
@@ -77,7 +84,8 @@ def test_nonbootstrap_pairs_layout_and_labels(models, grid, n_sets):
     hierarchy, _ = models
     skills = grid[:6]
     n = len(skills)
-    batch, steps = nonbootstrap_pairs(hierarchy, skills, grid, n_sets, env_factory(), np.random.default_rng(0), *ROUNDS)
+    ctx = context(hierarchy, env_factory(), np.random.default_rng(0))
+    batch, steps = nonbootstrap_pairs(ctx, skills, grid, n_sets, *ROUNDS)
     b = n_sets * n
     assert batch.observations.shape == (b, 20, 4)
     assert batch.actions.shape == (b, 20) and batch.probs.shape == (b, 20, 2)
@@ -105,9 +113,8 @@ def test_nonbootstrap_pairs_replay_matches_spec(models, grid):
     hierarchy, _ = models
     skills, filler = grid[[0, 5, 10, 15]], grid[[6]]
     n_sets = 2
-    batch, _ = nonbootstrap_pairs(
-        hierarchy, skills, filler, n_sets, lambda n: BatchCartPoleMod(n, seed=7), np.random.default_rng(3), *ROUNDS
-    )
+    ctx = context(hierarchy, lambda n: BatchCartPoleMod(n, seed=7), np.random.default_rng(3))
+    batch, _ = nonbootstrap_pairs(ctx, skills, filler, n_sets, *ROUNDS)
     z = skills.repeat(n_sets, 1)
     b = len(z)
     env = BatchCartPoleMod(b, seed=7)
@@ -183,16 +190,12 @@ def test_bootstrap_pairs_states_edges_labels_and_split(models, grid, monkeypatch
     n, n_sets, buffer_len = len(skills), 3, 60
     recorder = RolloutRecorder(primitive_mod.rollout)
     monkeypatch.setattr(primitive_mod, "rollout", recorder)
+    ctx = context(new, env_factory(), np.random.default_rng(5), torch.Generator().manual_seed(5), grid=grid, old=old)
     batch, steps, n_edges = bootstrap_pairs(
-        new,
-        old,
+        ctx,
         skills,
         n_sets,
         3,
-        grid,
-        env_factory(),
-        np.random.default_rng(5),
-        torch.Generator().manual_seed(5),
         buffer_len=buffer_len,
         level2_share=0.4,
         random_split=random_split,
@@ -248,16 +251,12 @@ def test_bootstrap_pairs_level2_bootstrap_uses_only_level2(models, grid, monkeyp
     new, old = models
     recorder = RolloutRecorder(primitive_mod.rollout)
     monkeypatch.setattr(primitive_mod, "rollout", recorder)
+    ctx = context(new, env_factory(), np.random.default_rng(1), torch.Generator().manual_seed(1), grid=grid, old=old)
     batch, _, n_edges = bootstrap_pairs(
-        new,
-        old,
+        ctx,
         grid[:5],
         2,
         2,
-        grid,
-        env_factory(),
-        np.random.default_rng(1),
-        torch.Generator().manual_seed(1),
         buffer_len=40,
         level2_share=PAPER.bootstrap_level2_share,
     )
@@ -379,17 +378,13 @@ def test_sample_level_sets_layout_codes_and_starts(models, grid, monkeypatch, le
     n, n_rep = len(skills), 2
     per = 1 + n_rep
     rec = LevelSetsRecorder(monkeypatch)
+    ctx = context(new, env_factory(), np.random.default_rng(4), torch.Generator().manual_seed(4), grid=grid, old=old)
     batch, steps = sample_level_sets(
-        new,
+        ctx,
         level,
         skills,
         VARIANTS,
         n_rep,
-        env_factory(),
-        np.random.default_rng(4),
-        torch.Generator().manual_seed(4),
-        old=old,
-        grid=grid,
         replace_prob=replace_prob,
         repulsion_replace_prob=0.5,
     )
@@ -453,10 +448,8 @@ def test_partial_share_warms_up_only_a_subset(models, grid, monkeypatch):
     rec = LevelSetsRecorder(monkeypatch)
     variant = StartVariant(2, 1, share=0.5)  # one 7-step period: a fresh model survives it
     assert variant.name == "warm2x1@0.5" and StartVariant(2, 1).name == "warm2x1"
-    batch, steps = sample_level_sets(
-        new, 2, skills, [variant], 0, env_factory(), np.random.default_rng(3), torch.Generator().manual_seed(3),
-        old=old, grid=grid,
-    )
+    ctx = context(new, env_factory(), np.random.default_rng(3), torch.Generator().manual_seed(3), grid=grid, old=old)
+    batch, steps = sample_level_sets(ctx, 2, skills, [variant], 0)
     (_states, usable, warm_steps), = rec.warmups
     n_warm = len(usable)
     assert 16 < n_warm < 48  # about half of the 64 rows ran the (one, batched) warm-up
@@ -465,5 +458,5 @@ def test_partial_share_warms_up_only_a_subset(models, grid, monkeypatch):
     moved = np.abs(first[:, :2]).max(axis=1) > RESET_BOUND
     assert moved.sum() <= n_warm and moved.sum() >= 0.9 * usable.sum()
     assert np.abs(first[~moved]).max() <= RESET_BOUND  # every other row from reset
-    with pytest.raises(ValueError, match="warm_start_share must be in"):
-        TrainSettings(warm_start_share=1.5)
+    with pytest.raises(ValueError, match=r"WarmStart.share must be in \(0, 1\]"):
+        WarmStart(1.5)

@@ -9,7 +9,6 @@ exactly), not about how good the skills get.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import io
 import math
 from dataclasses import dataclass, field
@@ -25,8 +24,10 @@ import sb3_hlsl.training.trainer as trainer_mod
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.level_sets import FROM_RESET, StartVariant
+from sb3_hlsl.training.loss import LossShaping
 from sb3_hlsl.training.schedule import (
     Phase,
+    ScheduleConfig,
     as_schedule,
     build_schedule,
     default_schedule,
@@ -110,22 +111,19 @@ def test_build_schedule_four_levels():
     assert build_schedule(1) == [Phase(1, 7, 5)]
 
 
-def test_late_repulsion_keeps_repulsion_iterations_in_the_late_cycles_only():
-    reference, late = build_schedule(3), build_schedule(3, late_repulsion=True)
-    assert len(late) == len(reference) == 19
-    changed = [i for i, (a, b) in enumerate(zip(reference, late, strict=True)) if a != b]
-    assert changed == [13, 14, 15, 16, 17, 18]  # the 3rd and 4th full cycles, nothing before
-    for i in changed:
-        a, b = reference[i], late[i]
-        assert a.annealed_iterations == 0
-        assert b.annealed_iterations == {1: 2, 2: 2, 3: 3}[b.level] <= b.iterations
-        # only the repulsion iterations move: lengths, KL weight rules and bootstraps stay the reference's
-        assert dataclasses.replace(b, annealed_iterations=0) == a
-    assert resolve_schedule("default", 3, late_repulsion=True) == late
-    with pytest.raises(ValueError, match="late_repulsion shapes the 'default' schedule"):
-        resolve_schedule("quick", 3, late_repulsion=True)
-    with pytest.raises(TypeError, match="late_repulsion must be True or False"):
-        resolve_schedule("default", 3, late_repulsion=1)
+def test_schedule_config_shapes_the_default_schedule_and_checks_its_knobs():
+    assert resolve_schedule(ScheduleConfig(), 3) == build_schedule(3) == resolve_schedule("default", 3)
+    assert resolve_schedule({"name": "default", "n_cycles": 1}, 3) == build_schedule(3, n_cycles=1)
+    assert len(build_schedule(3, n_cycles=1)) == 19 - 3 * 3
+    assert resolve_schedule(ScheduleConfig("quick"), 2) == quick_schedule(2)
+    with pytest.raises(ValueError, match="shapes the 'default' schedule only, not 'quick'"):
+        ScheduleConfig("quick", n_cycles=1)
+    with pytest.raises(ValueError, match="n_level2_cycles must be None or an integer >= 0"):
+        ScheduleConfig(n_level2_cycles=-1)
+    with pytest.raises(ValueError, match="unknown schedule 'fast'"):
+        ScheduleConfig("fast")
+    with pytest.raises(ValueError, match=r"ScheduleConfig has no field\(s\) \['cycles'\]"):
+        resolve_schedule({"cycles": 2}, 3)
 
 
 def test_quick_schedule_trains_every_level_once():
@@ -355,19 +353,19 @@ def rich_run():
 
         return wrapper
 
-    def level_sets(hierarchy, level, skills, variants, n_rep, *args, old=None, replace_prob=0.0, **kwargs):
-        return hierarchy is trainer.hierarchy, level, len(skills), tuple(variants), n_rep, replace_prob, old
+    def level_sets(ctx, level, skills, variants, n_rep, *args, replace_prob=0.0, **kwargs):
+        return ctx.hierarchy is trainer.hierarchy, level, len(skills), tuple(variants), n_rep, replace_prob, ctx.old
 
-    def boot(hierarchy, old, skills, n_sets, level, *args, **kwargs):
-        return hierarchy is trainer.hierarchy, level, len(skills), n_sets, old
+    def boot(ctx, skills, n_sets, level, *args, **kwargs):
+        return ctx.hierarchy is trainer.hierarchy, level, len(skills), n_sets, ctx.old
 
-    def nonboot(hierarchy, skills, pool, n_sets, *args, **kwargs):
-        return hierarchy is trainer.hierarchy, len(skills), n_sets
+    def nonboot(ctx, skills, pool, n_sets, *args, **kwargs):
+        return ctx.hierarchy is trainer.hierarchy, len(skills), n_sets
 
     def repulsion(batch, n_actions, rng, n_edges=None, edge_cap=10):
         return len(batch), n_edges is not None, edge_cap
 
-    def random_pairs(factory, n_sequences, n_pairs, n_actions, rng):
+    def random_pairs(ctx, n_sequences, n_pairs):
         return n_sequences, n_pairs
 
     real_env = trainer._env
@@ -607,11 +605,6 @@ def nan_batch(level: int, hierarchy: SkillHierarchy, bad_rows: list[int]) -> Tra
 
 # the library formats the loss with float() on a tensor that requires grad (harmless UserWarning)
 _PAPER = TrainSettings()
-#: train_vae's keyword settings, the paper's values (their one home is TrainSettings)
-TRAIN_VAE_SETTINGS = {"batch_size": _PAPER.batch_size, "clip_value": _PAPER.grad_clip_value,
-                      "clip_norm": _PAPER.grad_clip_norm, "mask_padding": _PAPER.fix_mask_padding,
-                      "free_bits": _PAPER.free_bits,
-                      "beta_target": _PAPER.beta_target}
 
 
 @pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
@@ -631,7 +624,8 @@ def test_train_vae_non_finite_loss_keeps_parameters(level):
             "const",
             optimizer,
             torch.Generator().manual_seed(0),
-            **TRAIN_VAE_SETTINGS,
+            _PAPER,
+            LossShaping(),
             on_step=steps.append,
         )
     assert steps == [] and not optimizer.state  # no step was taken
@@ -647,122 +641,11 @@ def test_train_vae_non_finite_loss_keeps_parameters(level):
             "const",
             optimizer,
             torch.Generator().manual_seed(0),
-            **TRAIN_VAE_SETTINGS,
+            _PAPER,
+            LossShaping(),
         )
     assert all(torch.isfinite(p).all() for p in hierarchy.parameters())
     assert changed_levels(snapshot(clean), snapshot(hierarchy)) <= {level}
-
-
-def test_free_bits_reach_the_level2_loss_only():
-    from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
-
-    runs = {}
-    for free_bits in (0.0, 1.0):
-        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, free_bits=free_bits)
-        model.learn()
-        runs[free_bits] = policy_weights(model)
-    level1 = [k for k in runs[0.0] if ".levels.0." in k]
-    level2 = [k for k in runs[0.0] if ".levels.1." in k]
-    assert level1 and level2
-    assert all(torch.equal(runs[0.0][k], runs[1.0][k]) for k in level1)  # level 1 keeps the reference loss
-    assert any(not torch.equal(runs[0.0][k], runs[1.0][k]) for k in level2)
-
-
-def test_warm_start_share_starts_the_unbootstrapped_level_phases_partly_warm(monkeypatch):
-    """``warm_start_share``: level-2 sets start partly where the current level-2 skills end; 0 is the reference."""
-    from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
-
-    runs, seen = {}, {}
-    real = trainer_mod.sample_level_sets
-    for share in (0.0, 0.5):
-        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, warm_start_share=share)
-        calls = seen[share] = []
-
-        def spy(hierarchy, level, skills, variants, *args, old=None, calls=calls, **kwargs):
-            calls.append((tuple(variants), old is hierarchy))
-            return real(hierarchy, level, skills, variants, *args, old=old, **kwargs)
-
-        monkeypatch.setattr(trainer_mod, "sample_level_sets", spy)
-        model.learn()
-        runs[share] = policy_weights(model)
-    assert seen[0.0] and all(v == (FROM_RESET,) for v, _ in seen[0.0])
-    # every level-2 sampling call of the phase: one variant, half warm, warmed up by the model in training
-    assert seen[0.5] == [((StartVariant(2, None, share=0.5),), True)] * len(seen[0.0])
-    level1 = [k for k in runs[0.0] if ".levels.0." in k]
-    assert all(torch.equal(runs[0.0][k], runs[0.5][k]) for k in level1)
-    assert any(not torch.equal(runs[0.0][k], runs[0.5][k]) for k in runs[0.0] if ".levels.1." in k)
-
-
-@pytest.mark.parametrize(("top", "expected"), [(None, {2: 1.0, 3: 1.0}), (2, {2: 1.0, 3: 0.0})])
-def test_free_bits_top_level_picks_the_levels_with_a_kl_floor(monkeypatch, top, expected):
-    """``free_bits_top_level=2``: level 2 trains with the floor, level 3 with the reference's KL."""
-    from conftest import tiny_model
-
-    seen: dict[int, set[float]] = {}
-    real = trainer_mod.train_vae
-
-    def spy(hierarchy, level, *args, free_bits=0.0, **kwargs):
-        seen.setdefault(level, set()).add(free_bits)
-        return real(hierarchy, level, *args, free_bits=free_bits, **kwargs)
-
-    monkeypatch.setattr(trainer_mod, "train_vae", spy)
-    tiny_model(free_bits=1.0, free_bits_top_level=top).learn()
-    assert seen[2] == {expected[2]} and seen[3] == {expected[3]}  # (train_vae ignores it at level 1)
-    with pytest.raises(ValueError, match="free_bits_top_level must be None or a level >= 2"):
-        TrainSettings(free_bits_top_level=1)
-
-
-def test_beta_target_sets_the_kl_weight_of_levels_2_and_up(monkeypatch):
-    """``beta_target``: the constant phases of levels >= 2 use it, the annealed ones rise to it; level 1 keeps 1."""
-    from conftest import MULTI_ITERATION_SCHEDULE, tiny_model
-
-    betas: dict[int, list[float]] = {}
-    real = trainer_mod.train_vae
-
-    def spy(hierarchy, level, *args, on_step=None, **kwargs):
-        def record(scalars, on_step=on_step, level=level):
-            betas.setdefault(level, []).append(scalars["beta"])
-            if on_step is not None:
-                on_step(scalars)
-
-        return real(hierarchy, level, *args, on_step=record, **kwargs)
-
-    monkeypatch.setattr(trainer_mod, "train_vae", spy)
-    tiny_model(schedule=MULTI_ITERATION_SCHEDULE, beta_target=0.3).learn()
-    assert max(betas[1]) > 0.99  # level 1 anneals to the reference's 1, not to the target
-    assert max(betas[2]) == pytest.approx(0.3) and min(betas[2]) < 0.3  # annealed up to the target, then held
-    with pytest.raises(ValueError, match=r"beta_target must be in \(0, 1\]"):
-        TrainSettings(beta_target=0.0)
-
-
-def test_diversity_weight_adds_behaviour_novelty_to_the_level_selection(monkeypatch):
-    """``diversity_weight``: levels >= 2 select with ``w * novelty`` added to the log weights; 0 is the reference."""
-    from conftest import MULTI_ITERATION_SCHEDULE, tiny_model
-
-    real_novelty, real_resample = trainer_mod.behaviour_novelty, trainer_mod.residual_resample
-    novelties: list[np.ndarray] = []
-    resampled: list[np.ndarray] = []
-    monkeypatch.setattr(trainer_mod, "behaviour_novelty", lambda f: novelties.append(real_novelty(f)) or novelties[-1])
-    monkeypatch.setattr(
-        trainer_mod, "residual_resample", lambda w, *a, **k: resampled.append(np.array(w)) or real_resample(w, *a, **k)
-    )
-    tiny_model(schedule=MULTI_ITERATION_SCHEDULE).learn()
-    assert not novelties  # the reference never computes it
-    reference_weights = resampled[:]
-    resampled.clear()
-    tiny_model(schedule=MULTI_ITERATION_SCHEDULE, diversity_weight=2.0).learn()
-    # the level-2 phase selects twice (iterations 1 and 2); level 1's selections are untouched
-    assert len(novelties) == 2 and len(resampled) == len(reference_weights)
-    n_primitive = len(resampled) - 2
-    for a, b in zip(reference_weights[:n_primitive], resampled[:n_primitive], strict=True):
-        np.testing.assert_array_equal(a, b)
-    level2 = resampled[n_primitive]
-    finite = np.isfinite(level2)
-    assert finite.sum() == len(novelties[0]) and np.any(novelties[0] > 0)
-    with pytest.raises(ValueError, match="diversity_weight needs an env that declares where its position"):
-        tiny_model("CartPole-v1", diversity_weight=1.0)
-    with pytest.raises(ValueError, match="diversity_weight must be >= 0"):
-        TrainSettings(diversity_weight=-1.0)
 
 
 def test_adam_step_gives_torch_adams_bits_and_state():
@@ -800,69 +683,3 @@ def test_adam_step_gives_torch_adams_bits_and_state():
     assert float(torch_state[0]["step"]) == 5.0 and float(torch_state[1]["step"]) == 6.0  # the skipped one is behind
 
 
-GUARDED_SCHEDULE = [
-    {"level": 1, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
-    {"level": 2, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
-    {"level": 1, "iterations": 3, "annealed_iterations": 1, "bootstrap": 2, "initial_epochs": 1, "const_epochs": 1},
-]
-
-
-def test_composition_guard_measures_without_touching_the_run_and_is_inert_when_nothing_breaks():
-    runs = {}
-    for guard in (0.0, 0.5):
-        trainer = make_trainer(GUARDED_SCHEDULE, n_levels=2, composition_guard=guard)
-        records = [trainer.run_iteration() for _ in range(5)]
-        runs[guard] = (snapshot(trainer.hierarchy), [r.rolled_back for r in records], trainer)
-        guarded = [r.guard_success for r in records]
-        if guard == 0.0:
-            assert guarded == [None] * 5
-        else:
-            # only the bootstrapped primitive phase is watched; the measurement is a share of the grid
-            assert guarded[:2] == [None, None] and all(0.0 <= g <= 1.0 for g in guarded[2:])
-    assert_same = runs[0.0][0].keys() == runs[0.5][0].keys()
-    assert assert_same and all(torch.equal(runs[0.0][0][k], runs[0.5][0][k]) for k in runs[0.0][0])
-    assert runs[0.5][1] == [False] * 5
-    # measuring draws nothing from the run's streams and gives the same number twice
-    trainer = runs[0.5][2]
-    rng_state, gen_state = trainer.rng.bit_generator.state, trainer.generator.get_state()
-    assert trainer._guard_success() == trainer._guard_success()
-    assert trainer.rng.bit_generator.state == rng_state and torch.equal(trainer.generator.get_state(), gen_state)
-
-
-def test_composition_guard_undoes_an_iteration_that_breaks_level_2():
-    trainer = make_trainer(GUARDED_SCHEDULE, n_levels=2, composition_guard=0.5)
-    for _ in range(3):  # level 1, level 2, and the first bootstrapped primitive iteration
-        trainer.run_iteration()
-    state = trainer._phase
-    assert state is not None and state.guard_reference is not None
-    # Pretend level 2 was far better at the phase start than any model can be: the next iteration
-    # must count as breaking it, and be undone.
-    state.guard_reference = 3.0
-    before = snapshot(trainer.hierarchy)
-    optimizer_before = copy.deepcopy(state.optimizer.state_dict())
-    pending, epochs = state.pending, state.pending_epochs
-    steps_before = trainer.env_steps
-    with pytest.warns(UserWarning, match="dropped level 2's success .* the iteration was undone"):
-        record = trainer.run_iteration()
-    assert record.rolled_back and record.guard_success is not None
-    after = snapshot(trainer.hierarchy)
-    assert all(torch.equal(before[k], after[k]) for k in before)  # every level as before the iteration
-    restored = trainer._phase  # mid-phase: the last iteration is still to come
-    assert restored is state and restored.pending is pending and restored.pending_epochs == epochs
-    assert trainer.env_steps > steps_before  # the undone iteration's samples (and the guard's) still count
-    # the optimiser went back too: its moments and step counters are those of before the iteration
-    now = restored.optimizer.state_dict()["state"]
-    assert now.keys() == optimizer_before["state"].keys() and now
-    for key, moments in optimizer_before["state"].items():
-        for name in ("step", "exp_avg", "exp_avg_sq"):
-            assert torch.equal(now[key][name], moments[name])
-    # a checkpoint keeps the phase's reference (a resumed run guards against the same number)
-    resumed = make_trainer(GUARDED_SCHEDULE, n_levels=2, composition_guard=0.5)
-    resumed.hierarchy.load_state_dict(trainer.hierarchy.state_dict())
-    resumed.load_state_dict(trainer.state_dict())
-    assert resumed._phase is not None and resumed._phase.guard_reference == 3.0
-    with pytest.warns(UserWarning, match="the iteration was undone"):
-        record = trainer.run_iteration()  # the phase goes on from the restored model
-    assert record.rolled_back and trainer.done  # (the impossible reference undoes this one too)
-    with pytest.raises(ValueError, match="composition_guard must be in"):
-        TrainSettings(composition_guard=1.5)

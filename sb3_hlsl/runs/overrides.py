@@ -14,6 +14,7 @@ check them, so a wrong value is the same clear error as in Python.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import difflib
 import json
@@ -26,7 +27,7 @@ from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.training.schedule import ScheduleConfig
 from sb3_hlsl.training.settings import TrainSettings
 
-__all__ = ["OverrideError", "apply_overrides", "known_names", "parse_value"]
+__all__ = ["OverrideError", "add_override_arguments", "apply_overrides", "known_names", "parse_value"]
 
 _SCHEDULE_FIELDS = tuple(f.name for f in dataclasses.fields(ScheduleConfig) if f.name != "name")
 
@@ -82,8 +83,9 @@ def apply_overrides(
     for name in extensions:
         if name not in EXTENSIONS:
             close = difflib.get_close_matches(name, list(EXTENSIONS), n=1)
-            raise OverrideError(f"--extension {name}: unknown extension{f' (did you mean {close[0]!r}?)' if close else ''}"
-                                f"; the extensions are {', '.join(sorted(EXTENSIONS))}")
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise OverrideError(f"--extension {name}: unknown extension{hint}; the extensions are "
+                                f"{', '.join(sorted(EXTENSIONS))}")
         configs.setdefault(name, {"name": name})
     for item in assignments:
         name, sep, text = item.partition("=")
@@ -130,3 +132,18 @@ def _check(kwargs: Mapping[str, Any]) -> None:
             extension_from_dict(config)
     except (ValueError, TypeError, ExtensionError) as err:
         raise OverrideError(f"--set: {err}") from None
+
+
+def add_override_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--set`` and ``--extension`` of ``sb3-hlsl train`` (into ``args.overrides`` / ``args.extensions``)."""
+    settings = parser.add_argument_group(
+        "settings and extensions (every sweep of the docs runs from here)",
+        "--set takes a field of HierarchyConfig or TrainSettings (--set batch_size=16), of the schedule "
+        "(--set schedule.n_cycles=2) or of an extension, which the run then uses (--set free_bits.nats=1.0). "
+        "Extensions: " + ", ".join(f"{n} ({', '.join(field_names(c))})" for n, c in sorted(EXTENSIONS.items()))
+        + ". Values are JSON (16, 1e-3, true, null, [4, 7]); the dataclasses check them.")
+    settings.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="overrides",
+                          help="one setting; repeat for more, e.g. --set free_bits.nats=1.0 "
+                          "--set free_bits.top_level=2")
+    settings.add_argument("--extension", action="append", default=[], metavar="NAME", dest="extensions",
+                          help="use an extension with its default fields, e.g. --extension composition_guard")

@@ -26,7 +26,6 @@ from statistics import NormalDist
 import numpy as np
 
 __all__ = [
-    "behaviour_novelty",
     "latent_grid",
     "length_floor",
     "logsumexp",
@@ -137,43 +136,6 @@ def selection_log_weights(
     with np.errstate(divide="ignore"):
         log_excess = np.log(excess)  # -inf where excess == 0
     return kl + 2.0 * log_excess
-
-
-def behaviour_novelty(features: np.ndarray) -> np.ndarray:
-    """How rare each skill's behaviour is among the scored skills: ``-log`` of a kernel density.
-
-    Not in the paper (docs/deviations.md, section 5, ``diversity_weight``). The reference's
-    selection gives most of the next data to skills that are long and informative, whatever they
-    do; if most of them drift the same way, the rare behaviours (holding still, a slow cruise)
-    get little data and fade. Adding ``w * novelty`` to the log weights moves data toward them:
-    ``w = 1`` makes the selection roughly uniform over behaviours instead of over skills.
-
-    The density is a leave-one-out Gaussian kernel density in standardised feature space with
-    Scott's bandwidth ``N ** (-1 / (F + 4))``. A feature with no spread carries no information
-    and is ignored; with none left every novelty is 0.
-
-    :param features: (N, F) behaviour features of the N skills (e.g. travel and final speed).
-    :returns: (N,) float64 novelty, larger for rarer behaviour; shifted so its minimum is 0.
-    """
-    x = np.asarray(features, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[:, None]
-    if x.ndim != 2:
-        raise ValueError(f"features must be (N, F), got shape {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("behaviour features must be finite")
-    n = x.shape[0]
-    spread = x.std(axis=0)
-    x = x[:, spread > 0]
-    if n < 2 or x.shape[1] == 0:
-        return np.zeros(n)
-    z = (x - x.mean(axis=0)) / x.std(axis=0)  # (N, F')
-    bandwidth = n ** (-1.0 / (z.shape[1] + 4))
-    sq = ((z[:, None, :] - z[None, :, :]) ** 2).sum(axis=-1) / bandwidth**2  # (N, N)
-    np.fill_diagonal(sq, np.inf)  # leave one out: a skill is not its own neighbour
-    log_density = -0.5 * sq.min(axis=1) + np.log(np.exp(-0.5 * (sq - sq.min(axis=1, keepdims=True))).sum(axis=1))
-    novelty = -log_density
-    return novelty - novelty.min()
 
 
 def residual_resample(

@@ -1,0 +1,100 @@
+"""CompositionGuard: measures level 2 in the primitive retrainings and undoes an iteration that breaks it."""
+
+from __future__ import annotations
+
+import copy
+
+import gymnasium as gym
+import pytest
+import torch
+
+import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
+from sb3_hlsl.extensions import CompositionGuard, ExtensionError
+from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
+from sb3_hlsl.training.schedule import as_schedule
+from sb3_hlsl.training.settings import TrainSettings
+from sb3_hlsl.training.trainer import HLSLTrainer
+
+GUARDED_SCHEDULE = [
+    {"level": 1, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 2, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 1, "iterations": 3, "annealed_iterations": 1, "bootstrap": 2, "initial_epochs": 1, "const_epochs": 1},
+]
+FAST = {"grid_points_per_dim": 4, "primitive_random_sequences": 16, "bootstrap_buffer": 100}
+
+
+def make_trainer(extensions=()) -> HLSLTrainer:
+    torch.manual_seed(0)
+    hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=2))
+    return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(GUARDED_SCHEDULE, 2), TrainSettings(**FAST),
+                       seed=0, extensions=extensions)
+
+
+def weights(trainer: HLSLTrainer) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in trainer.hierarchy.state_dict().items()}
+
+
+def test_the_guard_measures_without_touching_the_run_and_is_inert_when_nothing_breaks():
+    plain, guarded = make_trainer(), make_trainer([CompositionGuard(0.5)])
+    plain_records = [plain.run_iteration() for _ in range(5)]
+    records = [guarded.run_iteration() for _ in range(5)]
+    # only the bootstrapped primitive phase is watched; the measurement is a share of the grid
+    assert [r.extension_scalars for r in plain_records] == [{}] * 5
+    assert [r.extension_scalars for r in records[:2]] == [{}, {}]
+    for r in records[2:]:
+        assert 0.0 <= r.extension_scalars["composition_guard/level_2_success"] <= 1.0
+        assert r.extension_scalars["composition_guard/undone"] == 0.0 and not r.undone
+    a, b = weights(plain), weights(guarded)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert guarded.env_steps > plain.env_steps  # its rollouts count as env steps
+    # measuring draws nothing from the run's streams and gives the same number twice
+    guard = guarded.extensions[0]
+    assert isinstance(guard, CompositionGuard)
+    rng_state, gen_state = guarded.rng.bit_generator.state, guarded.generator.get_state()
+    assert guard.level2_success(guarded) == guard.level2_success(guarded)
+    assert guarded.rng.bit_generator.state == rng_state and torch.equal(guarded.generator.get_state(), gen_state)
+
+
+def test_the_guard_undoes_an_iteration_that_breaks_level_2():
+    trainer = make_trainer([CompositionGuard(0.5)])
+    for _ in range(3):  # level 1, level 2, and the first bootstrapped primitive iteration
+        trainer.run_iteration()
+    guard, state = trainer.extensions[0], trainer._phase
+    assert state is not None and guard.state_dict()["reference"] is not None
+    # Pretend level 2 was far better at the phase start than any model can be: the next iteration
+    # must count as breaking it, and be undone.
+    guard.load_state_dict({"reference": 3.0})
+    before = weights(trainer)
+    optimizer_before = copy.deepcopy(state.optimizer.state_dict())
+    pending, epochs = state.pending, state.pending_epochs
+    steps_before = trainer.env_steps
+    with pytest.warns(UserWarning, match="dropped level 2's success .* the iteration was undone"):
+        record = trainer.run_iteration()
+    assert record.undone and record.extension_scalars["composition_guard/undone"] == 1.0
+    after = weights(trainer)
+    assert all(torch.equal(before[k], after[k]) for k in before)  # every level as before the iteration
+    restored = trainer._phase  # mid-phase: the last iteration is still to come
+    assert restored is state and restored.pending is pending and restored.pending_epochs == epochs
+    assert trainer.env_steps > steps_before  # the undone iteration's samples (and the guard's) still count
+    # the optimiser went back too: its moments and step counters are those of before the iteration
+    now = restored.optimizer.state_dict()["state"]
+    assert now.keys() == optimizer_before["state"].keys() and now
+    for key, moments in optimizer_before["state"].items():
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(now[key][name], moments[name])
+    # a checkpoint keeps the phase's reference (a resumed run guards against the same number)
+    resumed = make_trainer([CompositionGuard(0.5)])
+    resumed.hierarchy.load_state_dict(trainer.hierarchy.state_dict())
+    resumed.load_state_dict(trainer.state_dict())
+    assert resumed.extensions[0].state_dict() == {"reference": 3.0}
+    with pytest.warns(UserWarning, match="the iteration was undone"):
+        record = trainer.run_iteration()  # the phase goes on from the restored model
+    assert record.undone and trainer.done  # (the impossible reference undoes this one too)
+
+
+def test_the_guard_checks_its_share_and_the_hierarchy():
+    with pytest.raises(ExtensionError, match=r"CompositionGuard.share must be in \(0, 1\]"):
+        CompositionGuard(1.5)
+    one_level = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=1))
+    with pytest.raises(ExtensionError, match="needs a hierarchy of at least 2 levels"):
+        HLSLTrainer(one_level, "CartPole-mod", as_schedule(GUARDED_SCHEDULE[:1], 1), extensions=[CompositionGuard()])
