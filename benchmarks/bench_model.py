@@ -42,6 +42,7 @@ from sb3_hlsl.model import SkillHierarchy, lstm  # noqa: E402
 from sb3_hlsl.sampling.data import TrajectoryBatch  # noqa: E402
 from sb3_hlsl.sampling.rollout import rollout  # noqa: E402
 from sb3_hlsl.sampling.selection import latent_grid  # noqa: E402
+from sb3_hlsl.training.loss import LossShaping  # noqa: E402
 from sb3_hlsl.training.settings import TrainSettings  # noqa: E402
 from sb3_hlsl.training.vae import make_optimizer, train_vae  # noqa: E402
 
@@ -108,13 +109,11 @@ def bench_train_step(
     encoder stages at level >= 3) over ``batch_size * steps`` full-length trajectories; each of
     ``5`` timed epochs gives one per-step time.
     """
-    settings = TrainSettings()
+    settings = TrainSettings(batch_size=batch_size)
     data = training_batch(model, level, batch_size * steps, seed)
     optimiser = make_optimizer(model, level, settings.learning_rate)
     gen = torch.Generator().manual_seed(seed)
-    kwargs = {"batch_size": batch_size, "clip_value": settings.grad_clip_value, "clip_norm": settings.grad_clip_norm,
-              "mask_padding": settings.fix_mask_padding, "free_bits": settings.free_bits,
-              "beta_target": settings.beta_target}
+    kwargs = {"settings": settings, "shaping": LossShaping()}
     train_vae(model, level, data.select(range(batch_size * max(warmup, 1))), 1, "logistic", optimiser, gen, **kwargs)
     times = []
     for _ in range(5):

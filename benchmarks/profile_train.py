@@ -28,6 +28,7 @@ from sb3_hlsl.envs import BatchCartPoleMod
 from sb3_hlsl.model import lstm
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.training.loss import LossShaping
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.training.vae import make_optimizer, train_vae
 
@@ -44,9 +45,7 @@ def profile_level(model: HLSL, level: int, samples: int, top: int) -> dict[str, 
                                                                  seed=0), n_steps=n_steps)
     optimizer = make_optimizer(hierarchy, level, settings.learning_rate)
     generator = torch.Generator().manual_seed(0)
-    kwargs = {"batch_size": settings.batch_size, "clip_value": settings.grad_clip_value,
-              "clip_norm": settings.grad_clip_norm, "mask_padding": settings.fix_mask_padding,
-              "free_bits": settings.free_bits, "beta_target": settings.beta_target}
+    kwargs = {"settings": settings, "shaping": LossShaping()}
     train_vae(hierarchy, level, data.select(range(16)), 1, "logistic", optimizer, generator, **kwargs)  # warm-up
 
     times = []

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import pathlib
 import platform
@@ -137,27 +136,61 @@ def test_object_form_and_flat_form_build_the_same_model() -> None:
     assert_same_weights(policy_weights(objects.learn()), policy_weights(flat.learn()))
 
 
-def test_flat_keywords_are_exactly_the_dataclass_fields() -> None:
-    assert set(HIERARCHY_FIELDS) == {f.name for f in dataclasses.fields(HierarchyConfig)}
-    assert set(SETTINGS_FIELDS) == {f.name for f in dataclasses.fields(TrainSettings)}
-    assert not set(HIERARCHY_FIELDS) & set(SETTINGS_FIELDS)
+#: the spec's numbers (../shared/spec/hlsl-algorithm.md): what every default must stay
+PAPER_HIERARCHY = {"n_levels": 3, "latent_dim": 2, "encoder_hidden": 12, "decoder_hidden": 50, "decoder_layers": 3,
+                   "primitive_pairs": 20, "chunk_length": 7, "n_chunks": 10, "code_scale": 2.5}
+PAPER_SETTINGS = {
+    "grid_points_per_dim": 20, "n_selected": None, "learning_rate": 5e-3, "batch_size": 8, "grad_clip_value": 100.0,
+    "grad_clip_norm": 500.0, "primitive_random_sequences": 240, "primitive_rounds": 20, "primitive_block": 5,
+    "bootstrap_buffer": 600, "bootstrap_level2_share": 0.4, "repulsion_prob": 0.5, "logistic_epochs_primitive": 5,
+    "bootstrap_initial_epochs": 5, "logistic_epochs_level": 8, "argmax_percentile": 50.0, "warm_percentile": 80.0,
+    "length_floor_ratio": 5 / 7, "selection_warmup_top_steps": 3, "warmup_top_steps": (4, 7),
+    "fix_mask_padding": True, "fix_cap_edge_flips": True, "fix_full_grid_draws": True,
+    "fix_random_bootstrap_split": True, "skip_discarded_sampling": True,
+}
+
+
+def _other_value(value: object) -> object:
+    """A valid value different from a default (the fields' ranges allow these)."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, int):
+        return value + 1
+    if isinstance(value, float):
+        return value / 2
+    if isinstance(value, tuple):
+        return tuple(v + 1 for v in value)
+    return 5  # n_selected: None -> a list of 5
+
+
+def test_defaults_are_the_papers_values_and_every_flat_keyword_reaches_its_field() -> None:
+    assert HierarchyConfig().to_dict() == PAPER_HIERARCHY
+    assert TrainSettings().to_dict() == PAPER_SETTINGS
+    assert set(HIERARCHY_FIELDS) == set(PAPER_HIERARCHY) and set(SETTINGS_FIELDS) == set(PAPER_SETTINGS)
+    for defaults in (PAPER_HIERARCHY, PAPER_SETTINGS):
+        for name, default in defaults.items():
+            value = _other_value(default)
+            if name == "n_levels":
+                value = 2
+            model = HLSL("CartPole-mod", _init_setup_model=False, **{name: value})
+            expected = {**PAPER_HIERARCHY, **PAPER_SETTINGS, name: value}
+            got = {**model.hierarchy_kwargs, **model.settings_kwargs}
+            assert got == expected, f"the flat keyword {name}={value!r} did not reach (only) its field"
     doc = HLSL.__doc__ or ""
     missing = [name for name in HIERARCHY_FIELDS + SETTINGS_FIELDS if f":param {name}:" not in doc]
     assert not missing, f"HLSL's docstring does not document {missing}"
+    assert TrainSettings.with_reference_bugs().to_dict() == {
+        **PAPER_SETTINGS, **{k: False for k in PAPER_SETTINGS if k.startswith(("fix_", "skip_"))}}
 
 
-def test_defaults_come_from_the_dataclasses_and_quick_from_its_preset() -> None:
-    default = HLSL("CartPole-mod", _init_setup_model=False)
-    assert default.hierarchy_kwargs == HierarchyConfig().to_dict()
-    assert default.settings_kwargs == TrainSettings().to_dict()
+def test_the_quick_preset_applies_under_flat_keywords_and_not_under_an_object() -> None:
     quick = HLSL("CartPole-mod", schedule="quick", _init_setup_model=False)
-    assert quick.settings_kwargs == TrainSettings(**QUICK_SETTINGS).to_dict()
-    # a flat keyword overrides the quick preset; an object is taken as given
+    assert quick.settings_kwargs == {**PAPER_SETTINGS, **QUICK_SETTINGS} != PAPER_SETTINGS
     assert HLSL("CartPole-mod", schedule="quick", grid_points_per_dim=3, _init_setup_model=False
-                ).settings_kwargs["grid_points_per_dim"] == 3
+                ).settings_kwargs == {**PAPER_SETTINGS, **QUICK_SETTINGS, "grid_points_per_dim": 3}
     given = TrainSettings(batch_size=2)
     assert HLSL("CartPole-mod", schedule="quick", settings=given, _init_setup_model=False
-                ).settings_kwargs == given.to_dict()
+                ).settings_kwargs == {**PAPER_SETTINGS, "batch_size": 2}
 
 
 def test_configuration_mistakes_are_clear_errors() -> None:

@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_hlsl
 import sb3_hlsl.training.vae as vae_module
-from sb3_hlsl import HLSL, BatchCartPoleMod, CartPoleModEnv, HLSLPolicy, Phase, TrainingDivergedError
+from sb3_hlsl import HLSL, BatchCartPoleMod, CartPoleModEnv, HLSLPolicy, Phase, ScheduleConfig, TrainingDivergedError
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.training.schedule import build_schedule, quick_schedule
 
@@ -86,10 +86,12 @@ def test_schedule_options() -> None:
     assert quick.settings_kwargs["grid_points_per_dim"] == 5  # the quick schedule's small grid
     two_levels = HLSL("CartPole-mod", n_levels=2, seed=0)
     assert two_levels.schedule == build_schedule(2)
-    late = HLSL("CartPole-mod", late_repulsion=True, seed=0)
-    assert late.schedule == build_schedule(3, late_repulsion=True) != default.schedule
+    short = HLSL("CartPole-mod", schedule=ScheduleConfig("default", n_cycles=1, n_level2_cycles=0), seed=0)
+    assert short.schedule == build_schedule(3, n_cycles=1, n_level2_cycles=0) != default.schedule
+    assert HLSL("CartPole-mod", schedule={"name": "default", "n_cycles": 1}, seed=0).schedule == build_schedule(
+        3, n_cycles=1)
     with pytest.raises(ValueError, match="'default' schedule only"):
-        HLSL("CartPole-mod", schedule="quick", late_repulsion=True)
+        HLSL("CartPole-mod", schedule=ScheduleConfig("quick", n_cycles=1))
     phases = [Phase(**p) for p in MULTI_ITERATION_SCHEDULE]
     assert tiny_model(schedule=phases).schedule == phases
     assert tiny_model(schedule=MULTI_ITERATION_SCHEDULE).schedule == phases  # dicts work too
@@ -281,6 +283,12 @@ def test_predict_rejects_bad_inputs(trained_model, obs: np.ndarray) -> None:
         trained_model.predict(obs, state=state, level=2)
     with pytest.raises(ValueError, match=r"\(obs, info\) tuple"):
         trained_model.predict((obs, {}))
+    batch = np.zeros((3, 4), dtype=np.float32)
+    batch[1, 2] = np.nan
+    with pytest.raises(ValueError, match=r"observation contains NaN or inf \(env rows \[1\]\)"):
+        trained_model.predict(batch)
+    with pytest.raises(ValueError, match="observation contains NaN or inf"):
+        trained_model.predict(np.array([0.0, np.inf, 0.0, 0.0], dtype=np.float32))
 
 
 @pytest.fixture(scope="module")
