@@ -502,7 +502,7 @@ def _phase(**kw) -> dict:
         ([_phase(iterations=0)], ValueError, "iterations must be a positive integer"),
         ([_phase(), _phase(bootstrap=3)], ValueError, "bootstraps on level 3, which is not trained"),
         ([_phase(), "level 2"], TypeError, "schedule phase 1 must be a Phase or a dict"),
-        (5, TypeError, "schedule must be a name or a list of phases"),
+        (5, TypeError, "schedule must be a name, a ScheduleConfig or a list of phases"),
     ],
 )
 def test_malformed_schedule(schedule, error: type[Exception], match: str) -> None:
