@@ -60,6 +60,7 @@ def test_atlas_grid_layouts():
         atlas_grid(0, 2)
 
 
+@pytest.mark.slow  # a 49-panel figure
 def test_atlas_has_one_panel_per_skill_laid_out_like_the_latent_map():
     data = synthetic_atlas(7)
     fig = skill_atlas_figure(data)
@@ -76,6 +77,7 @@ def test_atlas_has_one_panel_per_skill_laid_out_like_the_latent_map():
     assert lengths == sorted(data.lengths.tolist())
 
 
+@pytest.mark.slow  # two 49-panel figures drawn
 def test_atlas_image_is_not_blank_and_colours_panels_by_survival():
     data = synthetic_atlas(7)
     image = skill_atlas_image(data)

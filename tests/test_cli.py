@@ -71,8 +71,24 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def untrained_run(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    """A run folder with an untrained 3-level model.zip and a run.json: enough for refusals, bad input and render.
+
+    Made in a fraction of a second, so those tests need not wait for ``run_dir``'s training and report.
+    """
+    from sb3_hlsl import HLSL
+
+    out = tmp_path_factory.mktemp("cli") / "untrained"
+    out.mkdir()
+    HLSL("CartPole-mod", schedule="quick", grid_points_per_dim=3).save(out / "model.zip")
+    (out / "run.json").write_text(json.dumps({"env": "CartPole-mod"}) + "\n")
+    return out
+
+
 # ---------------------------------------------------------------------------------------------- train
 @needs_pictures
+@pytest.mark.slow  # trains and reports a run (the run_dir fixture)
 def test_train_writes_a_complete_run_folder(run_dir: pathlib.Path):
     assert _non_empty(run_dir / "model.zip")
     assert json.loads((run_dir / "run.json").read_text())["env"] == "CartPole-mod"
@@ -83,13 +99,14 @@ def test_train_writes_a_complete_run_folder(run_dir: pathlib.Path):
     _check_report(run_dir)
 
 
-def test_train_refuses_a_folder_that_holds_a_run(run_dir: pathlib.Path, capsys: pytest.CaptureFixture[str]):
-    before = (run_dir / "model.zip").stat().st_mtime_ns
-    code = main(["train", "--out", str(run_dir), *TINY_TRAIN])
+def test_train_refuses_a_folder_that_holds_a_run(untrained_run: pathlib.Path, capsys: pytest.CaptureFixture[str]):
+    before = (untrained_run / "model.zip").stat().st_mtime_ns
+    code = main(["train", "--out", str(untrained_run), *TINY_TRAIN])
     _assert_one_line_error(capsys, code, "already holds a run", "--resume", "--force")
-    assert (run_dir / "model.zip").stat().st_mtime_ns == before
+    assert (untrained_run / "model.zip").stat().st_mtime_ns == before
 
 
+@pytest.mark.slow  # trains a run
 def test_train_force_starts_over(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]):
     out = tmp_path / "run"
     (out / "checkpoints").mkdir(parents=True)
@@ -100,6 +117,7 @@ def test_train_force_starts_over(tmp_path: pathlib.Path, capsys: pytest.CaptureF
     assert "model:" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # trains a run
 def test_interrupt_then_resume(tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
                                capsys: pytest.CaptureFixture[str]):
     """Ctrl-C in the 3rd iteration: exit 130 with a resume hint; --resume finishes the run from interrupted.zip."""
@@ -147,6 +165,7 @@ def test_resume_needs_a_checkpoint(tmp_path: pathlib.Path, capsys: pytest.Captur
 
 # ---------------------------------------------------------------------------------------------- report / render
 @needs_pictures
+@pytest.mark.slow
 def test_report_command(run_dir: pathlib.Path, tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]):
     out = tmp_path / "report"
     assert main(["report", str(run_dir / "model.zip"), "--out", str(out), "--grid", "4", "--atlas-grid", "3"]) == 0
@@ -156,6 +175,7 @@ def test_report_command(run_dir: pathlib.Path, tmp_path: pathlib.Path, capsys: p
     assert metrics["model"] == str(run_dir / "model.zip")
 
 
+@pytest.mark.slow
 def test_report_numbers_only(run_dir: pathlib.Path, tmp_path: pathlib.Path):
     out = tmp_path / "numbers"
     assert main(["report", str(run_dir), "--out", str(out), "--grid", "2", "--no-images"]) == 0  # a run folder works
@@ -165,11 +185,11 @@ def test_report_numbers_only(run_dir: pathlib.Path, tmp_path: pathlib.Path):
 
 
 @needs_video
-def test_render_command(run_dir: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+def test_render_command(untrained_run: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
                         capsys: pytest.CaptureFixture[str]):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     video = tmp_path / "skills.mp4"
-    code = main(["render", str(run_dir / "model.zip"), "--level", "3", "--grid", "2", "--steps", "12",
+    code = main(["render", str(untrained_run / "model.zip"), "--level", "3", "--grid", "2", "--steps", "12",
                  "--out", str(video)])
     assert code == 0, capsys.readouterr().err
     assert _non_empty(video) and video.stat().st_size > 1000
@@ -209,10 +229,10 @@ def _not_hlsl_zip(tmp_path: pathlib.Path) -> str:
         (lambda tmp, run: ["frobnicate"], "invalid choice"),
     ],
 )
-def test_bad_input_is_one_line_on_stderr(make_argv, needle: str, run_dir: pathlib.Path, tmp_path: pathlib.Path,
+def test_bad_input_is_one_line_on_stderr(make_argv, needle: str, untrained_run: pathlib.Path, tmp_path: pathlib.Path,
                                          capsys: pytest.CaptureFixture[str]):
     capsys.readouterr()
-    code = main(make_argv(tmp_path, run_dir))
+    code = main(make_argv(tmp_path, untrained_run))
     _assert_one_line_error(capsys, code, needle)
 
 
@@ -223,6 +243,7 @@ def test_help_exits_zero(capsys: pytest.CaptureFixture[str]):
     assert "--resume" in capsys.readouterr().out
 
 
+@pytest.mark.slow  # a fresh interpreter imports the package
 def test_python_dash_m_help():
     env = {**os.environ, "PYGAME_HIDE_SUPPORT_PROMPT": "1"}
     result = subprocess.run([sys.executable, "-m", "sb3_hlsl", "--help"], capture_output=True, text=True, env=env,

@@ -111,6 +111,7 @@ def _pinned_for_this_cpu(name: str) -> tuple[str, int, int] | None:
     reason="the pinned checksums were recorded with torch 2.13.0 (CPU) and the C++ LSTM backend",
 )
 @pytest.mark.parametrize("name", sorted(PINNED_RUNS))
+@pytest.mark.slow
 def test_seeded_quick_runs_train_the_pinned_weights(name: str) -> None:
     pinned = _pinned_for_this_cpu(name)
     if pinned is None:

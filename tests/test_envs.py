@@ -234,6 +234,7 @@ def test_gymnasium_and_sb3_check_env(env_id: str) -> None:
     assert unexpected == []
 
 
+@pytest.mark.slow
 def test_fresh_process_make_and_reimport_without_warnings() -> None:
     code = (
         "import warnings, importlib\n"

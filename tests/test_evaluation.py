@@ -166,6 +166,7 @@ def test_latent_map_image_is_a_non_blank_rgb_image():
 
 
 @needs_matplotlib
+@pytest.mark.slow  # draws several images
 def test_latent_map_image_depends_on_its_inputs():
     mu, logvar, lengths = random_posteriors(1)
     a = latent_map_image(mu, logvar, lengths, 70, size=200)

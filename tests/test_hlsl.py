@@ -231,6 +231,7 @@ def test_verbose_zero_is_silent(capsys: pytest.CaptureFixture[str]) -> None:
     assert capsys.readouterr().out == ""
 
 
+@pytest.mark.slow  # three runs
 def test_seeding() -> None:
     schedule = MULTI_ITERATION_SCHEDULE
     a = policy_weights(tiny_model(schedule=schedule, seed=3).learn())
@@ -559,6 +560,7 @@ def test_nan_loss_without_checkpoint_dir(monkeypatch: pytest.MonkeyPatch, tmp_pa
     assert list(tmp_path.iterdir()) == []  # nothing saved without a checkpoint_dir
 
 
+@pytest.mark.slow
 def test_other_gymnasium_env_trains_with_the_generic_adaptor() -> None:
     """Any Discrete/Box env works: Acrobot through GymBatchEnv (no state access, so no travel metrics)."""
     model = HLSL(

@@ -43,7 +43,7 @@ def test_cpp_extension_builds_here() -> None:
     assert cpp_extension() is not None
 
 
-@pytest.mark.parametrize("backend", ["cpp", "python"])
+@pytest.mark.parametrize("backend", ["cpp", pytest.param("python", marks=pytest.mark.slow)])
 def test_gradcheck_float64(backend: str) -> None:
     if backend == "cpp" and cpp_extension() is None:
         pytest.skip("no C++ extension (see test_cpp_extension_builds_here)")

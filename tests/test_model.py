@@ -147,6 +147,7 @@ def test_rollout_actions_are_teacher_forced_argmax(level: int):
     assert torch.all(batch.observations[~valid] == 0) and torch.all(batch.actions[~valid] == 0)
 
 
+@pytest.mark.slow  # checks all 490 steps of 8 rows in Python
 def test_level3_rollout_reselects_sub_skills_at_their_periods():
     model = small_hierarchy(seed=5)
     b = 8

@@ -153,6 +153,7 @@ def test_simulated_decision_is_what_the_env_returns(steered, level: int) -> None
     assert best > 0
 
 
+@pytest.mark.slow
 def test_full_episode_and_predict_as_an_agent(steered) -> None:
     task = hold_task(0.5)
     planner = SkillPlanner.for_level(steered, 2, task, steps=49, grid_points=5)
@@ -178,6 +179,7 @@ def test_full_episode_and_predict_as_an_agent(steered) -> None:
     assert len(returns) == 1 and returns[0] >= 0.0 and len(successes) == 1
 
 
+@pytest.mark.slow
 def test_expressivity_and_the_score(steered) -> None:
     result = skill_expressivity(steered, levels=[1, 2], tasks=["hold"], grid_points=3)
     entry = result["tasks"]["hold"]

@@ -164,6 +164,7 @@ def _resample_means(lw, n_total, drop_trailing, n_draws=20000):
     return counts / n_draws, sizes
 
 
+@pytest.mark.slow  # Monte Carlo
 def test_residual_resample_expectation_close_to_weights():
     # w = (0.5, 0.5, 99) scaled to 100: floors (0, 0, 99), extras Bernoulli(0.5) on entries 0 and 1.
     lw = np.log(np.array([0.5, 0.5, 99.0]))
@@ -174,6 +175,7 @@ def test_residual_resample_expectation_close_to_weights():
     assert sizes.max() == 100
 
 
+@pytest.mark.slow  # Monte Carlo
 def test_residual_resample_expectation_matches_weights_and_truncation_modes():
     # w = (1.5, 2.5), n_total 4: floors (1, 2), extras Bernoulli(0.5) each (independent).
     #   no extra (p 1/4): (1, 2); extra on 0: (2, 2); extra on 1: (1, 3); both (p 1/4): (2, 3), size 5
@@ -189,6 +191,7 @@ def test_residual_resample_expectation_matches_weights_and_truncation_modes():
     assert sizes_t.max() == 4
 
 
+@pytest.mark.slow  # Monte Carlo, 20000 draws
 def test_residual_resample_unbiased_extras_many_points():
     # 20 points of weight 0.3 and 2 of weight 2.0 (sum 10): the random drop only rarely binds, and
     # symmetric points must get the same expected count (no grid-order bias).

@@ -183,10 +183,10 @@ def test_save_load_at_every_safe_point_is_exact(trained_model, trained_weights, 
 @pytest.mark.parametrize(
     "stop_after",
     [
-        1,  # inside the level-1 phase (pending data saved)
-        2,  # at the phase boundary
+        pytest.param(1, marks=pytest.mark.slow),  # inside the level-1 phase (pending data saved)
+        pytest.param(2, marks=pytest.mark.slow),  # at the phase boundary
         3,  # inside the level-2 phase: the next selection reuses the saved diagnostics rollouts
-        4,
+        pytest.param(4, marks=pytest.mark.slow),
     ],
 )
 def test_resume_inside_multi_iteration_phases_is_exact(multi_iteration_reference, tmp_path, stop_after: int) -> None:

@@ -1,7 +1,9 @@
 """Multi-seed runs: the leaderboard and its order, best/, TensorBoard runs, dead workers, resume, Ctrl-C, bad input.
 
 Every sweep here trains the quick schedule on a 3 x 3 grid (a few seconds a seed, most of it the
-worker's start), with a numbers-only report on a 4 x 4 grid.
+worker's start), with a numbers-only report on a 4 x 4 grid. Every test that runs a sweep is marked
+slow (worker processes, Ray, a fresh interpreter): ``pytest -m "not slow"`` keeps only the checks of
+input, the score, progress output and the Ctrl-C guard, which take well under a second.
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ def _check_sweep(out: pathlib.Path, seeds: list[int], board: Any, best: HLSL | N
         assert _result(out, seed)["status"] == "done"
 
 
+@pytest.mark.slow
 def test_process_backend_ranks_seeds_and_copies_the_best(tmp_path: pathlib.Path):
     out = tmp_path / "sweep"
     board, best = train_seeds("CartPole-mod", [3, 0], out, workers=2, **TINY_SWEEP)
@@ -73,6 +76,7 @@ def test_process_backend_ranks_seeds_and_copies_the_best(tmp_path: pathlib.Path)
     assert {r.status for r in board} == {"done"} and not board.failed
 
 
+@pytest.mark.slow
 def test_select_ranks_by_another_metric(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]):
     out = tmp_path / "sweep"
     assert main(["train", "--seeds", "1", "2", "--out", str(out), "--select", "level_1.travel_range",
@@ -118,6 +122,7 @@ def _sweep_result(thread: threading.Thread, results: list[Any], what: str) -> An
     return results[0]
 
 
+@pytest.mark.slow
 def test_killed_worker_fails_alone_and_resume_continues_it(tmp_path: pathlib.Path):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
@@ -175,6 +180,7 @@ def test_a_ctrl_c_while_a_pipe_message_is_read_waits_for_the_whole_message():
 
 
 @pytest.mark.usefixtures("ctrl_c_raises")
+@pytest.mark.slow
 def test_ctrl_c_stops_every_worker_with_resumable_checkpoints(tmp_path: pathlib.Path):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
@@ -214,6 +220,7 @@ def test_progress_bars_show_every_seed(capsys: pytest.CaptureFixture[str]):
 
 # ---------------------------------------------------------------------------------------------- Ray
 @needs_ray
+@pytest.mark.slow
 def test_ray_backend_starts_and_stops_ray_itself(tmp_path: pathlib.Path):
     import ray
 
@@ -237,6 +244,7 @@ def local_ray():
 
 
 @needs_ray
+@pytest.mark.slow
 def test_ray_backend_ranks_seeds_and_copies_the_best(tmp_path: pathlib.Path, local_ray: Any):
     out = tmp_path / "sweep"
     board, best = train_seeds("CartPole-mod", [0, 1], out, backend="ray", **TINY_SWEEP)
@@ -244,6 +252,7 @@ def test_ray_backend_ranks_seeds_and_copies_the_best(tmp_path: pathlib.Path, loc
 
 
 @needs_ray
+@pytest.mark.slow
 def test_ray_retry_resumes_a_killed_seed_from_its_checkpoint(tmp_path: pathlib.Path, local_ray: Any):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
@@ -321,6 +330,7 @@ def test_train_seeds_refuses_an_env_object(tmp_path: pathlib.Path):
 
 @needs_ray
 @pytest.mark.usefixtures("ctrl_c_raises")
+@pytest.mark.slow
 def test_ray_ctrl_c_cancels_the_seeds_with_resumable_checkpoints(tmp_path: pathlib.Path, local_ray: Any):
     out, flags = tmp_path / "sweep", tmp_path / "flags"
     flags.mkdir()
@@ -353,6 +363,7 @@ def test_selection_score_has_the_documented_terms():
     assert selection_score(no_position) == pytest.approx(0.8)
 
 
+@pytest.mark.slow
 def test_unguarded_script_fails_its_seeds_and_keeps_the_folder(tmp_path: pathlib.Path):
     """A script that calls train_seeds without ``if __name__ == "__main__"``: spawned workers re-import it.
 

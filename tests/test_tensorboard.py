@@ -43,6 +43,7 @@ def logged_run(tmp_path_factory: pytest.TempPathFactory):
     return model, recorder, read_events(root / "HLSL_1")
 
 
+@pytest.mark.slow  # the logged_run fixture: a quick run with the repertoire measured at every phase end
 def test_scalar_tags(logged_run) -> None:
     _, _, events = logged_run
     scalars = set(events.Tags()["scalars"])
@@ -64,6 +65,7 @@ def test_scalar_tags(logged_run) -> None:
     assert "time/total_timesteps" not in scalars and "train/n_updates" not in scalars
 
 
+@pytest.mark.slow
 def test_image_and_hparams_tags(logged_run) -> None:
     _, _, events = logged_run
     images = set(events.Tags()["images"])
@@ -74,6 +76,7 @@ def test_image_and_hparams_tags(logged_run) -> None:
     assert {"_hparams_/experiment", "_hparams_/session_start_info"} <= set(hparams)
 
 
+@pytest.mark.slow
 def test_x_axis_is_env_steps(logged_run) -> None:
     model, recorder, events = logged_run
     steps = [event.step for event in events.Scalars("train/level")]
@@ -83,6 +86,7 @@ def test_x_axis_is_env_steps(logged_run) -> None:
     assert levels == [float(phase.level) for phase in model.schedule]
 
 
+@pytest.mark.slow
 def test_gradient_step_axis(logged_run) -> None:
     model, _, events = logged_run
     steps = sorted(event.step for level in (1, 2, 3) for event in events.Scalars(f"gradient_step/level_{level}/elbo"))
@@ -94,6 +98,7 @@ def test_gradient_step_axis(logged_run) -> None:
         assert all(0.0 <= b <= 1.0 for b in betas)
 
 
+@pytest.mark.slow  # four runs
 def test_continued_learn_writes_to_the_same_run(tmp_path) -> None:
     model = tiny_model(tensorboard_log=str(tmp_path))
     model.learn(total_timesteps=1)
@@ -108,6 +113,7 @@ def test_continued_learn_writes_to_the_same_run(tmp_path) -> None:
     assert run_folders(tmp_path) == ["HLSL_1", "HLSL_2", "custom_1"]
 
 
+@pytest.mark.slow
 def test_log_interval_and_no_gradient_steps(tmp_path) -> None:
     model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, tensorboard_log=str(tmp_path), log_gradient_steps=False)
     recorder = RecorderCallback()
@@ -133,6 +139,7 @@ def test_learn_with_tensorboard_after_load(tmp_path) -> None:
     assert "train/level" in read_events(run_dir).Tags()["scalars"]
 
 
+@pytest.mark.slow
 def test_repertoire_logging_leaves_training_unchanged(logged_run, tmp_path) -> None:
     """It runs its own seeded envs and generators: the same seed trains the same weights without it."""
     from conftest import assert_same_weights, policy_weights

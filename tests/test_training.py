@@ -291,6 +291,7 @@ class CountingEnv:
 # a tiny 3-level run
 
 
+@pytest.mark.slow
 def test_quick_three_level_run_hooks_and_frozen_levels():
     trainer = make_trainer(quick_schedule(3))
     hooks = Recorder()
@@ -385,6 +386,7 @@ def rich_run():
     return SimpleNamespace(trainer=trainer, hooks=hooks, calls=calls, counted=counter[0], snaps=snaps, states=states)
 
 
+@pytest.mark.slow  # the rich_run fixture trains the whole RICH schedule
 def test_rich_run_sampler_wiring(rich_run):
     """Which sampler ran in which iteration, with which sets, variants and old model.
 
@@ -437,6 +439,7 @@ def test_rich_run_sampler_wiring(rich_run):
     assert_same_weights(snapshot(next(c[-1] for c in calls if c[2] == "bootstrap_pairs")), before[3, 0])
 
 
+@pytest.mark.slow
 def test_rich_run_records(rich_run):
     records = rich_run.hooks.records
     assert [(r.phase_index, r.iteration) for r in records] == RICH_ITERATIONS
@@ -472,6 +475,7 @@ def test_rich_run_records(rich_run):
         assert changed_levels(before, after) == {r.phase.level}
 
 
+@pytest.mark.slow
 def test_rich_run_env_step_accounting(rich_run):
     """trainer.env_steps equals the env transitions really taken, counted at the batch envs."""
     trainer, hooks = rich_run.trainer, rich_run.hooks
@@ -533,6 +537,7 @@ def final_run(seed: int, init_seed: int = 0) -> HLSLTrainer:
     return trainer
 
 
+@pytest.mark.slow  # three quick runs
 def test_same_seed_same_weights_other_seed_other_weights():
     a, b, c = final_run(0), final_run(0), final_run(1)
     assert_same_weights(snapshot(a.hierarchy), snapshot(b.hierarchy))
@@ -552,6 +557,7 @@ def test_same_seed_same_weights_other_seed_other_weights():
         pytest.param(11, id="mid-h3-from-reset"),
     ],
 )
+@pytest.mark.slow
 def test_resume_is_exact(rich_run, stop_after):
     """Resume from the state saved after ``stop_after`` iterations; finish; compare with the uninterrupted run."""
     reference, ref_hooks = rich_run.trainer, rich_run.hooks
@@ -569,6 +575,7 @@ def test_resume_is_exact(rich_run, stop_after):
     assert_same_weights(snapshot(second.hierarchy), snapshot(reference.hierarchy))
 
 
+@pytest.mark.slow
 def test_stop_and_save_to_file(rich_run, tmp_path):
     """A hook-requested stop gives the same state as the uninterrupted run had there; it loads weights-only."""
     trainer = make_trainer(RICH, **RICH_SETTINGS)

@@ -208,7 +208,7 @@ def test_task_reward_on_top_of_cartpole_mod(trained_model) -> None:
     assert steps == len(recorder.actions)
 
 
-@pytest.mark.parametrize("level", [1, 2, 3])
+@pytest.mark.parametrize("level", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
 def test_primitive_actions_equal_rollout(steered_model, level: int) -> None:
     """The wrapper and ``rollout`` run the same skill from the same state: identical primitive actions."""
     hierarchy = steered_model.hierarchy
