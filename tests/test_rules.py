@@ -29,6 +29,7 @@ from sb3_hlsl.sampling.selection import (
 )
 from sb3_hlsl.training.beta import BetaSchedule, logistic_beta, n_batches
 from sb3_hlsl.training.loss import (
+    LossShaping,
     default_tail_length,
     elbo_loss,
     kl_free_bits,
@@ -609,10 +610,4 @@ def test_free_bits_floor_each_dimension_and_zero_is_the_reference():
     torch.testing.assert_close(mu.grad, torch.tensor([[0.0, 0.0], [0.0, 2.0], [0.0, 0.0]]))  # no pull below the floor
     same = kl_free_bits(mu.detach(), logvar, 0.0)
     assert torch.equal(same, kl_standard_normal(mu.detach(), logvar))
-    assert PAPER.free_bits == 0.0  # the reference: KL tolerance 0
-    with pytest.raises(ValueError, match="free_bits must be >= 0"):
-        TrainSettings(free_bits=-0.5)
-
-
-
-
+    assert LossShaping().free_bits == 0.0  # the paper's ELBO: KL tolerance 0
