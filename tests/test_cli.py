@@ -227,6 +227,11 @@ def _not_hlsl_zip(tmp_path: pathlib.Path) -> str:
         (lambda tmp, run: ["train", "--schedule", "slow"], "invalid choice"),
         (lambda tmp, run: ["train", "--resume", "--force"], "not allowed"),
         (lambda tmp, run: ["frobnicate"], "invalid choice"),
+        (lambda tmp, run: ["train", "--set", "bach_size=4", "--out", str(tmp / "x")], "did you mean 'batch_size'"),
+        (lambda tmp, run: ["train", "--set", "free_bits.nats=-1", "--out", str(tmp / "x")], "nats must be > 0"),
+        (lambda tmp, run: ["train", "--set", "schedule.n_cycles=1", "--schedule", "quick", "--out", str(tmp / "x")],
+         "'default' schedule only"),
+        (lambda tmp, run: ["train", "--extension", "free_bit", "--out", str(tmp / "x")], "did you mean 'free_bits'"),
     ],
 )
 def test_bad_input_is_one_line_on_stderr(make_argv, needle: str, untrained_run: pathlib.Path, tmp_path: pathlib.Path,
@@ -251,3 +256,22 @@ def test_python_dash_m_help():
     assert result.returncode == 0, result.stderr
     for command in ("train", "report", "render"):
         assert command in result.stdout
+
+
+def test_set_and_extension_reach_the_run_and_its_model(tmp_path: pathlib.Path, capsys) -> None:
+    """``--set`` / ``--extension``: the settings land in run.json and in the trained model, extensions included."""
+    from sb3_hlsl import HLSL
+    from sb3_hlsl.extensions import CompositionGuard, FreeBits
+
+    out = tmp_path / "set"
+    argv = ["train", "--out", str(out), *TINY_TRAIN, "--no-report", "--set", "batch_size=4",
+            "--set", "free_bits.nats=0.5", "--set", "free_bits.top_level=2", "--extension", "composition_guard"]
+    assert main(argv) == 0, capsys.readouterr().err
+    run = json.loads((out / "run.json").read_text())
+    assert run["hlsl_kwargs"]["batch_size"] == 4
+    # --extension names first, then the extensions --set names, each in the order given
+    assert run["hlsl_kwargs"]["extensions"] == [{"name": "composition_guard"},
+                                                {"name": "free_bits", "nats": 0.5, "top_level": 2}]
+    model = HLSL.load(out / "model.zip")
+    assert model.train_settings.batch_size == 4 and model.train_settings.grid_points_per_dim == 3
+    assert model.extensions == [CompositionGuard(0.5), FreeBits(0.5, top_level=2)]
