@@ -27,3 +27,9 @@ def test_beta_target_rejects_weights_outside_0_1():
     for bad in (0.0, 1.5, True):
         with pytest.raises(ExtensionError, match=r"BetaTarget.beta must be in \(0, 1\]"):
             BetaTarget(bad)
+
+
+def test_beta_target_logs_the_weight_in_force():
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[BetaTarget(0.3)])
+    records = [model.trainer.run_iteration() for _ in range(5)]
+    assert [r.extension_scalars["beta_target/beta"] for r in records] == [1.0, 1.0, 0.3, 0.3, 0.3]

@@ -34,3 +34,12 @@ def test_free_bits_reject_bad_fields():
         FreeBits(0.0)
     with pytest.raises(ExtensionError, match=r"FreeBits.top_level must be None or a level >= 2"):
         FreeBits(1.0, top_level=1)
+
+
+def test_free_bits_log_the_floor_and_the_share_of_posteriors_under_it():
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[FreeBits(1.0)])
+    records = [model.trainer.run_iteration() for _ in range(5)]
+    assert all(r.extension_scalars == {} for r in records[:2])  # level 1: no floor, nothing logged
+    for r in records[2:]:
+        assert r.extension_scalars["free_bits/floor"] == 1.0
+        assert 0.0 <= r.extension_scalars["free_bits/below_floor"] <= 1.0

@@ -37,3 +37,9 @@ def test_warm_start_rejects_shares_outside_0_1():
     for bad in (0.0, 1.5, "half"):
         with pytest.raises(ExtensionError, match=r"WarmStart.share must be in \(0, 1\]"):
             WarmStart(bad)  # type: ignore[arg-type]
+
+
+def test_warm_start_logs_the_share_in_force():
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[WarmStart(0.25)])
+    records = [model.trainer.run_iteration() for _ in range(5)]
+    assert [r.extension_scalars["warm_start/share"] for r in records] == [0.0, 0.0, 0.25, 0.25, 0.25]

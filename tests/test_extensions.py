@@ -48,12 +48,8 @@ class SelectionTemperature(Extension):
         self.selections += 1
         return log_weights / self.temperature
 
-    def accept(self, trainer, phase, record) -> bool:
+    def on_iteration_end(self, trainer, phase, record) -> None:
         record.log(self.name, "selections", self.selections)
-        return True
-
-    def guards(self, trainer, phase) -> bool:
-        return True  # only to log every iteration; it never rejects
 
     def state_dict(self) -> dict[str, Any]:
         return {"selections": self.selections}

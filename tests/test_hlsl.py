@@ -131,6 +131,7 @@ def test_learn_returns_self_and_budget_continues_the_schedule() -> None:
     assert model.num_timesteps == model.trainer.env_steps < total
 
 
+@pytest.mark.slow  # three runs; a one-iteration budget: test_learn_returns_self_and_budget_continues_the_schedule
 def test_budget_stops_at_the_first_safe_point_past_it() -> None:
     recorder = RecorderCallback()
     tiny_model().learn(callback=recorder)

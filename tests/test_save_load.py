@@ -153,6 +153,7 @@ def test_load_with_mismatched_env_fails(trained_model, tmp_path) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- resuming
+@pytest.mark.slow  # its first stop is one of test_save_load_at_every_safe_point_is_exact's
 def test_budgeted_learn_save_load_continue_is_exact(trained_model, trained_weights, tmp_path) -> None:
     model = tiny_model()
     model.learn(total_timesteps=1)
@@ -200,6 +201,7 @@ def test_resume_inside_multi_iteration_phases_is_exact(multi_iteration_reference
     assert_same_weights(policy_weights(resumed), reference_weights)
 
 
+@pytest.mark.slow  # the stop point of test_resume_inside_multi_iteration_phases_is_exact[3]
 def test_in_memory_continuation_inside_a_phase_is_exact(multi_iteration_reference) -> None:
     """Without save/load the same stop point (level-2 phase, iteration 1) resumes exactly."""
     reference_weights, reference_position = multi_iteration_reference
@@ -289,6 +291,7 @@ def test_checkpoint_dir(tmp_path) -> None:
     assert latest.trainer.done
 
 
+@pytest.mark.slow  # test_checkpoint_dir checks the checkpoints, test_save_load_at_every_safe_point_is_exact the resume
 def test_phase_checkpoint_resumes_exactly(trained_weights, tmp_path) -> None:
     tiny_model(checkpoint_dir=tmp_path).learn(total_timesteps=1)
     resumed = _continue(tmp_path / "phase_00_level1.zip", checkpoint_dir=None)

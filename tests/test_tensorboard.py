@@ -151,3 +151,14 @@ def test_repertoire_logging_leaves_training_unchanged(logged_run, tmp_path) -> N
     scalars = set(read_events(tmp_path / "HLSL_1").Tags()["scalars"])
     assert "metrics/level_3/success_rate" in scalars
     assert not any(tag.startswith("repertoire/") for tag in scalars)
+
+
+def test_extension_scalars_reach_tensorboard(tmp_path) -> None:
+    from sb3_hlsl.extensions import FreeBits
+
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, tensorboard_log=str(tmp_path), log_repertoire=False,
+                       extensions=[FreeBits(1.0)])
+    model.learn()
+    scalars = set(read_events(tmp_path / "HLSL_1").Tags()["scalars"])
+    assert {"extensions/free_bits/floor", "extensions/free_bits/below_floor"} <= scalars
+    assert "hparams" not in scalars

@@ -13,7 +13,8 @@ Points, in the order an iteration meets them:
 - :meth:`Extension.loss_shaping`: the ELBO's KL floor and weight of a level;
 - :meth:`Extension.guards` / :meth:`Extension.accept`: an extension that guards a phase gets
   the finished iteration and may reject it; the trainer then undoes it (the trained level's
-  weights, its optimiser state and the phase's pending data go back; random streams go on).
+  weights, its optimiser state and the phase's pending data go back; random streams go on);
+- :meth:`Extension.on_iteration_end`: every extension sees the finished record (to log).
 
 Every extension is saved with the model (its fields in the zip and ``run.json``, its runtime
 state in the trainer's state) and can log scalars (TensorBoard ``extensions/<name>/<key>``).
@@ -98,6 +99,9 @@ class Extension:
     def accept(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> bool:
         """A guarded iteration is done: False undoes it. Called only where :meth:`guards` is True."""
         return True
+
+    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
+        """The iteration is final (accepted or undone): log with ``record.log(self.name, key, value)``."""
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:

@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from sb3_hlsl.extensions.base import Extension, ExtensionError, register_extension
 from sb3_hlsl.training.loss import LossShaping
+
+if TYPE_CHECKING:
+    from sb3_hlsl.training.records import IterationRecord
+    from sb3_hlsl.training.schedule import Phase
+    from sb3_hlsl.training.trainer import HLSLTrainer
 
 
 @register_extension
@@ -16,6 +24,10 @@ class FreeBits(Extension):
     Below the floor a dimension's KL has no gradient, so the loss stops pushing its posterior onto
     the prior: a guard against the collapse of one latent dimension. The skill selection's KL is
     never clamped. The reference's KL tolerance is 0, i.e. no extension (docs/deviations.md).
+
+    Logs per iteration of a level it applies to: ``floor`` (the nats in force) and
+    ``below_floor``, the share of (grid skill, dimension) posteriors whose KL is under the floor,
+    i.e. where the loss no longer pulls toward the prior.
 
     :param nats: the floor, in nats per latent dimension (> 0).
     :param top_level: the highest level it applies to (levels 2 .. ``top_level``); None: every level >= 2.
@@ -38,3 +50,12 @@ class FreeBits(Extension):
         if level < 2 or (self.top_level is not None and level > self.top_level):
             return shaping
         return replace(shaping, free_bits=self.nats)
+
+    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
+        floor = trainer.loss_shaping(phase.level).free_bits
+        if floor == 0.0:
+            return
+        mu, logvar = record.grid_mu.astype(np.float64), record.grid_logvar.astype(np.float64)  # (N, D)
+        kl = -0.5 * (1.0 + logvar - mu**2 - np.exp(logvar))
+        record.log(self.name, "floor", floor)
+        record.log(self.name, "below_floor", float(np.mean(kl < floor)))

@@ -9,6 +9,8 @@ from sb3_hlsl.extensions.base import Extension, ExtensionError, register_extensi
 from sb3_hlsl.sampling.level_sets import StartVariant
 
 if TYPE_CHECKING:
+    from sb3_hlsl.training.records import IterationRecord
+    from sb3_hlsl.training.schedule import Phase
     from sb3_hlsl.training.trainer import HLSLTrainer
 
 
@@ -22,6 +24,7 @@ class WarmStart(Extension):
     skills through ``SkillWrapper`` asks of them. With this extension a random ``share`` of every
     set's rollouts starts where a random grid skill of the same level, as the model is now, ended
     its full horizon; the rest start from reset. The data size is unchanged (docs/deviations.md).
+    Logs ``share``: the share in force in the iteration (0 in the phases it leaves alone).
 
     :param share: the share of rollouts that start warm, in (0, 1].
     """
@@ -37,3 +40,6 @@ class WarmStart(Extension):
 
     def start_variant(self, trainer: HLSLTrainer, level: int) -> StartVariant | None:
         return StartVariant(level, None, share=self.share)
+
+    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
+        record.log(self.name, "share", self.share if phase.level >= 2 and phase.bootstrap is None else 0.0)

@@ -201,6 +201,8 @@ class HLSLTrainer:
         if undo_point is not None and not all(verdicts):
             self._undo(undo_point)
             record.undone = True
+        for extension in self.extensions:
+            extension.on_iteration_end(self, phase, record)
         record.env_steps, record.gradient_steps = self.env_steps, self.gradient_steps
         self.iteration += 1
         if self.iteration >= phase.iterations:
