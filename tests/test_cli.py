@@ -258,6 +258,7 @@ def test_python_dash_m_help():
         assert command in result.stdout
 
 
+@pytest.mark.slow  # trains a run (with the composition guard)
 def test_set_and_extension_reach_the_run_and_its_model(tmp_path: pathlib.Path, capsys) -> None:
     """``--set`` / ``--extension``: the settings land in run.json and in the trained model, extensions included."""
     from sb3_hlsl import HLSL
