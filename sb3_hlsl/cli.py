@@ -311,6 +311,9 @@ def _run_spec(args: argparse.Namespace, env_id: str, seed: int) -> RunSpec:
 def _cmd_train(args: argparse.Namespace) -> int:
     from sb3_hlsl.runs.sweep import holds_sweep, read_sweep_file
 
+    if args.resume and (args.overrides or args.extensions):
+        raise CLIError("--set and --extension start a run; --resume continues one with its own settings: drop them, "
+                       "or start over with --force")
     if args.seeds is None and args.resume and args.out is not None and holds_sweep(args.out):
         args.seeds = read_sweep_file(args.out).get("seeds") or None  # --resume of a sweep: its own seeds
     if args.seeds is not None:

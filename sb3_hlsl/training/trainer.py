@@ -18,10 +18,8 @@ drives it through :class:`TrainerHooks` (callbacks, logging, budgets, safe-point
 
 from __future__ import annotations
 
-import copy
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -52,34 +50,10 @@ from sb3_hlsl.training.loss import LossShaping, kl_standard_normal
 from sb3_hlsl.training.records import IterationRecord, TrainerHooks
 from sb3_hlsl.training.schedule import Phase
 from sb3_hlsl.training.settings import TrainSettings
-from sb3_hlsl.training.state import frozen_copy, rng_from_tensors, rng_to_tensors
+from sb3_hlsl.training.state import PhaseState, UndoPoint, frozen_copy, rng_from_tensors, rng_to_tensors
 from sb3_hlsl.training.vae import TrainStats, make_optimizer, train_vae
 
 __all__ = ["HLSLTrainer", "IterationRecord", "TrainerHooks"]
-
-
-@dataclass
-class _PhaseState:
-    """State that lives across the iterations of one phase."""
-
-    optimizer: torch.optim.Optimizer
-    old_model: SkillHierarchy | None = None
-    pending: TrajectoryBatch | None = None  # level 1: the data of the next training call
-    pending_epochs: int = 0
-    beta_mode: BetaMode = "logistic"
-
-
-@dataclass
-class _UndoPoint:
-    """What an undone iteration restores: the trained level's weights, the optimiser, the pending data."""
-
-    level: int
-    weights: dict[str, Tensor]
-    optimizer: dict[str, Any]
-    pending: TrajectoryBatch | None
-    pending_epochs: int
-    beta_mode: BetaMode
-    reset_batch: TrajectoryBatch | None
 
 
 class HLSLTrainer:
@@ -114,7 +88,7 @@ class HLSLTrainer:
         self.iteration = 0
         self.env_steps = 0
         self.gradient_steps = 0
-        self._phase: _PhaseState | None = None
+        self._phase: PhaseState | None = None
         self._cycle_model: SkillHierarchy | None = None
         self._cycle_of_model: int | None = None
         self._reset_batch: TrajectoryBatch | None = None  # from-reset grid rollouts of the current model
@@ -194,12 +168,13 @@ class HLSLTrainer:
         if self.iteration == 0:
             self._start_phase(phase)
         guards = [e for e in self.extensions if e.guards(self, phase)]
-        undo_point = self._undo_point(phase.level) if guards else None
+        undo_point = UndoPoint.take(self.hierarchy, phase.level, self._phase, self._reset_batch) if guards else None
         record = self._primitive_step(phase) if phase.level == 1 else self._level_step(phase)
         record.phase_index, record.iteration = self.phase_index, self.iteration
         verdicts = [extension.accept(self, phase, record) for extension in guards]  # every guard measures
         if undo_point is not None and not all(verdicts):
-            self._undo(undo_point)
+            # the next iteration trains again on the same data (new shuffles and draws)
+            self._reset_batch = undo_point.restore(self.hierarchy, self._phase)
             record.undone = True
         for extension in self.extensions:
             extension.on_iteration_end(self, phase, record)
@@ -222,7 +197,7 @@ class HLSLTrainer:
             self._cycle_model = frozen_copy(self.hierarchy) if phase.cycle >= 0 else None
             self._cycle_of_model = phase.cycle
         old = self._cycle_model if phase.old_model == "cycle_start" else frozen_copy(self.hierarchy)
-        self._phase = _PhaseState(
+        self._phase = PhaseState(
             optimizer=make_optimizer(self.hierarchy, phase.level, self.settings.learning_rate),
             old_model=old,
         )
@@ -328,27 +303,6 @@ class HLSLTrainer:
             phase_index=self.phase_index, phase=phase, iteration=c, n_selected=len(skills), beta_mode=beta_mode,
             epochs=epochs, train=stats, kept=kept, **diagnostics, sampling_seconds=t_sample, training_seconds=t_train,
         )
-
-    # ------------------------------------------------------------------ accept or undo
-    def _undo_point(self, level: int) -> _UndoPoint:
-        state = self._phase
-        assert state is not None
-        return _UndoPoint(
-            level=level,
-            weights={k: v.detach().clone() for k, v in self.hierarchy.level_module(level).state_dict().items()},
-            optimizer=copy.deepcopy(state.optimizer.state_dict()),
-            pending=state.pending, pending_epochs=state.pending_epochs, beta_mode=state.beta_mode,
-            reset_batch=self._reset_batch,
-        )
-
-    def _undo(self, point: _UndoPoint) -> None:
-        """Undo an iteration: the next one trains again on the same data (new shuffles and draws)."""
-        state = self._phase
-        assert state is not None
-        self.hierarchy.level_module(point.level).load_state_dict(point.weights)
-        state.optimizer.load_state_dict(point.optimizer)
-        state.pending, state.pending_epochs, state.beta_mode = point.pending, point.pending_epochs, point.beta_mode
-        self._reset_batch = point.reset_batch
 
     # ------------------------------------------------------------------ pieces
     def _env(self, n: int) -> BatchEnv:
@@ -537,7 +491,7 @@ class HLSLTrainer:
                     old.load_state_dict(saved["old_model"])
             optimizer = make_optimizer(self.hierarchy, phase.level, self.settings.learning_rate)
             optimizer.load_state_dict(saved["optimizer"])
-            self._phase = _PhaseState(
+            self._phase = PhaseState(
                 optimizer=optimizer,
                 old_model=old,
                 pending=None if saved["pending"] is None else TrajectoryBatch.from_dict(saved["pending"]),
