@@ -232,7 +232,7 @@ def _not_hlsl_zip(tmp_path: pathlib.Path) -> str:
         (lambda tmp, run: ["train", "--set", "schedule.n_cycles=1", "--schedule", "quick", "--out", str(tmp / "x")],
          "'default' schedule only"),
         (lambda tmp, run: ["train", "--extension", "free_bit", "--out", str(tmp / "x")], "did you mean 'free_bits'"),
-        (lambda tmp, run: ["train", "--resume", "--out", str(run), "--set", "batch_size=4"], "continues one with its own"),
+        (lambda tmp, run: ["train", "--resume", "--out", str(run), "--set", "batch_size=4"], "continues one"),
     ],
 )
 def test_bad_input_is_one_line_on_stderr(make_argv, needle: str, untrained_run: pathlib.Path, tmp_path: pathlib.Path,

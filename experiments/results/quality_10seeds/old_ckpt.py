@@ -2,7 +2,8 @@
 
     PYTHONPATH=<checkout of 26cfca9> python old_ckpt.py SEED OUT
 
-(Run from /tmp/s5 with the checkout at /tmp/s5/old; this copy differs from the one run only in layout.)
+PYTHONPATH must name the old checkout first (``git worktree add ../old 26cfca9``); this copy
+differs from the one that ran only in layout.
 """
 
 import json
@@ -11,7 +12,9 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, os.path.join(os.environ.get("PYTHONPATH", "/tmp/s5/old").split(os.pathsep)[0], "benchmarks"))
+if not os.environ.get("PYTHONPATH"):
+    sys.exit("set PYTHONPATH to a checkout of 26cfca9 (git worktree add ../old 26cfca9; PYTHONPATH=../old)")
+sys.path.insert(0, os.path.join(os.environ["PYTHONPATH"].split(os.pathsep)[0], "benchmarks"))
 
 import bench_train as old_bench  # the old checkout's script
 import torch
