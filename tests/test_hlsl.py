@@ -581,3 +581,22 @@ def test_zero_budget_trains_nothing() -> None:
     model.learn(total_timesteps=0)
     assert model.num_timesteps == 0 and model.trainer.phase_index == 0 and model.trainer.iteration == 0
     assert all(torch.equal(before[k], v) for k, v in model.policy.state_dict().items())
+
+
+@pytest.mark.parametrize(
+    ("observation_space", "action_space", "needle"),
+    [
+        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.MultiDiscrete([2, 3]), r"got MultiDiscrete.*one Discrete index"),
+        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.MultiBinary(3), r"got MultiBinary.*one Discrete index"),
+        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Box(-2, 2, (1,)), r"the continuous Box.*Discretise the actions"),
+        (gym.spaces.Dict({"x": gym.spaces.Box(-1, 1, (2,))}), gym.spaces.Discrete(2), r"a Dict space.*Flatten"),
+        (gym.spaces.Box(0, 255, (64, 64, 3)), gym.spaces.Discrete(2), r"got shape \(64, 64, 3\) \(an image"),
+        (gym.spaces.Discrete(5), gym.spaces.Discrete(2), r"flat Box observation space, got Discrete\(5\)"),
+    ],
+)
+def test_every_unsupported_space_is_one_clear_error(observation_space, action_space, needle) -> None:
+    from sb3_hlsl.hlsl.checks import check_spaces
+
+    with pytest.raises(ValueError, match=needle) as caught:
+        check_spaces(observation_space, action_space)
+    assert "HLSL supports a Discrete action space and a flat (1-D) Box observation space" in str(caught.value)

@@ -15,15 +15,40 @@ __all__ = ["check_env_spaces", "check_hlsl_zip", "check_spaces"]
 
 
 def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
-    if not isinstance(action_space, spaces.Discrete):
+    """One clear error for each kind of space HLSL cannot take, naming what it supports and the fix.
+
+    Supported: one ``Discrete`` action space (the primitive skills are categorical policies) and a
+    flat 1-D ``Box`` observation space (the encoders and decoders read vectors).
+    """
+    supported = "HLSL supports a Discrete action space and a flat (1-D) Box observation space"
+    if isinstance(action_space, spaces.MultiDiscrete | spaces.MultiBinary):
         raise ValueError(
-            f"HLSL needs a Discrete action space (its primitive skills are categorical policies), got {action_space}. "
-            "For continuous control, discretise the actions with a wrapper."
+            f"HLSL needs a Discrete action space, got {type(action_space).__name__} {action_space}: {supported}. "
+            "Map the combinations of sub-actions to one Discrete index with an ActionWrapper."
         )
-    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+    if isinstance(action_space, spaces.Box):
         raise ValueError(
-            f"HLSL needs a flat Box observation space, got {observation_space}. "
-            "Flatten it (e.g. gymnasium.wrappers.FlattenObservation) first."
+            f"HLSL needs a Discrete action space, got the continuous {action_space}: {supported}; its primitive "
+            "skills are categorical policies. Discretise the actions with an ActionWrapper (e.g. a few levels per "
+            "action dimension)."
+        )
+    if not isinstance(action_space, spaces.Discrete):
+        raise ValueError(f"HLSL needs a Discrete action space, got {action_space}: {supported}.")
+    if isinstance(observation_space, spaces.Dict | spaces.Tuple):
+        raise ValueError(
+            f"HLSL needs a flat Box observation space, got a {type(observation_space).__name__} space "
+            f"{observation_space}: {supported}. Flatten it first (gymnasium.wrappers.FlattenObservation)."
+        )
+    if isinstance(observation_space, spaces.Box) and len(observation_space.shape) != 1:
+        raise ValueError(
+            f"HLSL needs a flat Box observation space, got shape {observation_space.shape} (an image or a "
+            f"matrix): {supported}. Use the env's state observations, or a wrapper that turns the image into a "
+            "feature vector (FlattenObservation flattens it, but pixels make poor skill features)."
+        )
+    if not isinstance(observation_space, spaces.Box):
+        raise ValueError(
+            f"HLSL needs a flat Box observation space, got {observation_space}: {supported}. "
+            "Flatten it first (gymnasium.wrappers.FlattenObservation turns Discrete into one-hot)."
         )
 
 
