@@ -180,7 +180,10 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             while k < self.skill_steps:
                 o = torch.from_numpy(np.asarray(obs, dtype=np.float32)).unsqueeze(0)
                 prim, _ = stack.act(o, self.deterministic)  # the same step as ``rollout``, ties included
-                obs, reward, terminated, truncated, info = self.env.step(int(prim[0]))
+                action = self.hierarchy.actions.to_env(prim.numpy())[0]
+                obs, reward, terminated, truncated, info = self.env.step(
+                    action if self.hierarchy.continuous else int(action)
+                )
                 k += 1
                 total += discount * float(reward)
                 if self.gamma is not None:
@@ -244,7 +247,16 @@ def _load_model(model: Any) -> Any:
 
 def _check_compatible(env: gym.Env, model: Any) -> None:
     obs_space, act_space = env.observation_space, env.action_space
-    if not isinstance(act_space, spaces.Discrete) or int(act_space.n) != int(model.action_space.n):
+    same_actions = (
+        isinstance(act_space, spaces.Discrete) and isinstance(model.action_space, spaces.Discrete)
+        and int(act_space.n) == int(model.action_space.n)
+    ) or (
+        isinstance(act_space, spaces.Box) and isinstance(model.action_space, spaces.Box)
+        and act_space.shape == model.action_space.shape
+        and np.array_equal(act_space.low, model.action_space.low)
+        and np.array_equal(act_space.high, model.action_space.high)
+    )
+    if not same_actions:
         raise ValueError(
             f"the wrapped env's action space {act_space} differs from the model's {model.action_space}: "
             "wrap the env the HLSL model was trained on"

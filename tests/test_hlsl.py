@@ -472,10 +472,11 @@ class DictObsEnv(gym.Env):
         return {"position": np.zeros(2, np.float32)}, 0.0, True, False, {}
 
 
-@pytest.mark.parametrize("make", [lambda: "Pendulum-v1", lambda: gym.make("Pendulum-v1")])
-def test_non_discrete_action_space(make) -> None:
-    with pytest.raises(ValueError, match="needs a Discrete action space"):
-        tiny_model(make())
+def test_non_discrete_action_space() -> None:
+    env = gym.make("CartPole-v1")
+    env.action_space = gym.spaces.MultiDiscrete([2, 2])
+    with pytest.raises(ValueError, match="needs a Discrete or Box action space"):
+        tiny_model(env)
 
 
 @pytest.mark.parametrize("make", [lambda: "FrozenLake-v1", lambda: gym.make("FrozenLake-v1"), DictObsEnv])
@@ -588,7 +589,8 @@ def test_zero_budget_trains_nothing() -> None:
     [
         (gym.spaces.Box(-1, 1, (4,)), gym.spaces.MultiDiscrete([2, 3]), r"got MultiDiscrete.*one Discrete index"),
         (gym.spaces.Box(-1, 1, (4,)), gym.spaces.MultiBinary(3), r"got MultiBinary.*one Discrete index"),
-        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Box(-2, 2, (1,)), r"the continuous Box.*Discretise the actions"),
+        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Box(-np.inf, np.inf, (2,)), r"infinite bounds.*ClipAction"),
+        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Box(-1, 1, (2, 2)), r"got shape \(2, 2\).*Flatten the actions"),
         (gym.spaces.Dict({"x": gym.spaces.Box(-1, 1, (2,))}), gym.spaces.Discrete(2), r"a Dict space.*Flatten"),
         (gym.spaces.Box(0, 255, (64, 64, 3)), gym.spaces.Discrete(2), r"got shape \(64, 64, 3\) \(an image"),
         (gym.spaces.Discrete(5), gym.spaces.Discrete(2), r"flat Box observation space, got Discrete\(5\)"),
@@ -599,4 +601,6 @@ def test_every_unsupported_space_is_one_clear_error(observation_space, action_sp
 
     with pytest.raises(ValueError, match=needle) as caught:
         check_spaces(observation_space, action_space)
-    assert "HLSL supports a Discrete action space and a flat (1-D) Box observation space" in str(caught.value)
+    assert "HLSL supports a Discrete or a bounded 1-D Box action space and a flat (1-D) Box observation space" in str(
+        caught.value)
+    check_spaces(gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-2, 2, (1,)))  # Pendulum's spaces are supported

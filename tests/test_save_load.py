@@ -142,7 +142,7 @@ def test_set_env_after_load(tmp_path) -> None:
     loaded.set_env(gym.make("CartPole-mod"))
     loaded.learn(total_timesteps=1, reset_num_timesteps=False)
     assert position(loaded)[:2] == (2, 0)
-    with pytest.raises(ValueError, match="needs a Discrete action space"):
+    with pytest.raises(ValueError, match="spaces do not match"):
         loaded.set_env(gym.make("Pendulum-v1"))
 
 

@@ -231,17 +231,16 @@ class RepertoireMetrics:
         return out
 
 
-
 def _skill_action_probs(hierarchy: SkillHierarchy, level: int, obs: Tensor, z: Tensor) -> Tensor:
     """The action probabilities (S, A) of level-``level`` skills ``z`` (S, latent) in states ``obs`` (S, obs_dim).
 
     Every level picks its sub-skill in ``obs`` (as at the start of a skill), down to the primitive
-    policy: what the skill does first in that state.
+    policy: what the skill does first in that state. On a box of actions: the mean actions (S, A).
     """
     code = z
     for lv in range(level, 1, -1):
         code = hierarchy.sub_skill(lv, obs, code)
-    return torch.softmax(hierarchy.primitive_logits(obs, code), dim=-1)
+    return hierarchy.primitive_policy(obs, code)
 
 
 def _decoder_sensitivity(

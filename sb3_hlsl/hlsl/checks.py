@@ -8,6 +8,7 @@ import zipfile
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -17,23 +18,36 @@ __all__ = ["check_env_spaces", "check_hlsl_zip", "check_spaces"]
 def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
     """One clear error for each kind of space HLSL cannot take, naming what it supports and the fix.
 
-    Supported: one ``Discrete`` action space (the primitive skills are categorical policies) and a
-    flat 1-D ``Box`` observation space (the encoders and decoders read vectors).
+    Supported: a ``Discrete`` action space (categorical primitive skills) or a bounded 1-D ``Box``
+    (Gaussian primitive skills), and a flat 1-D ``Box`` observation space (the encoders and
+    decoders read vectors).
     """
-    supported = "HLSL supports a Discrete action space and a flat (1-D) Box observation space"
+    supported = ("HLSL supports a Discrete or a bounded 1-D Box action space and a flat (1-D) Box observation "
+                 "space")
     if isinstance(action_space, spaces.MultiDiscrete | spaces.MultiBinary):
         raise ValueError(
-            f"HLSL needs a Discrete action space, got {type(action_space).__name__} {action_space}: {supported}. "
-            "Map the combinations of sub-actions to one Discrete index with an ActionWrapper."
+            f"HLSL needs a Discrete or Box action space, got {type(action_space).__name__} {action_space}: "
+            f"{supported}. Map the combinations of sub-actions to one Discrete index with an ActionWrapper."
         )
     if isinstance(action_space, spaces.Box):
-        raise ValueError(
-            f"HLSL needs a Discrete action space, got the continuous {action_space}: {supported}; its primitive "
-            "skills are categorical policies. Discretise the actions with an ActionWrapper (e.g. a few levels per "
-            "action dimension)."
-        )
+        if len(action_space.shape) != 1:
+            raise ValueError(
+                f"HLSL needs a Discrete or Box action space with a flat (1-D) box, got shape {action_space.shape}: "
+                f"{supported}. Flatten the actions with an ActionWrapper."
+            )
+        if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
+            raise ValueError(
+                f"HLSL needs a bounded action box, got {action_space} (infinite bounds): {supported}. The "
+                "Gaussian skills' means live inside the box, so it must be finite: wrap the env with "
+                "gymnasium.wrappers.ClipAction or RescaleAction(env, -1, 1)."
+            )
+        return _check_observations(observation_space, supported)
     if not isinstance(action_space, spaces.Discrete):
-        raise ValueError(f"HLSL needs a Discrete action space, got {action_space}: {supported}.")
+        raise ValueError(f"HLSL needs a Discrete or Box action space, got {action_space}: {supported}.")
+    _check_observations(observation_space, supported)
+
+
+def _check_observations(observation_space: spaces.Space, supported: str) -> None:
     if isinstance(observation_space, spaces.Dict | spaces.Tuple):
         raise ValueError(
             f"HLSL needs a flat Box observation space, got a {type(observation_space).__name__} space "

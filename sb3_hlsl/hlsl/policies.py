@@ -16,6 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 from torch import Tensor
 
+from sb3_hlsl.model.actions import ActionSpec
 from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.model.skill_stack import SkillStack
@@ -46,13 +47,11 @@ class HLSLPolicy(BasePolicy):
         super().__init__(observation_space, action_space, normalize_images=False)
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
             raise ValueError(f"HLSLPolicy needs a flat Box observation space, got {observation_space}")
-        if not isinstance(action_space, spaces.Discrete):
-            raise ValueError(f"HLSLPolicy needs a Discrete action space, got {action_space}")
         self.obs_indices = None if obs_indices is None else tuple(int(i) for i in obs_indices)
         self.hierarchy_config = dict(hierarchy_config or {})
         self.hierarchy = SkillHierarchy(
             int(observation_space.shape[0]),
-            int(action_space.n),
+            ActionSpec.from_space(action_space),
             self.obs_indices,
             HierarchyConfig(**self.hierarchy_config),
         )
@@ -146,7 +145,7 @@ class HLSLPolicy(BasePolicy):
         with torch.no_grad():
             stack = SkillStack(self.hierarchy, level, torch.from_numpy(codes[:, level - 1].copy()))
             stack.load_state(torch.from_numpy(codes), torch.from_numpy(steps))
-            actions = stack.act(torch.from_numpy(obs), deterministic)[0].numpy()
+            actions = self.hierarchy.actions.to_env(stack.act(torch.from_numpy(obs), deterministic)[0].numpy())
             new_codes, new_steps = stack.state()
         new_state = (new_codes.numpy(), new_steps.numpy())
         return (actions[0] if single else actions), new_state

@@ -29,18 +29,30 @@ class GaussianHead(nn.Module):
 
 
 class PrimitiveEncoder(nn.Module):
-    """q_1(z | 20 pairs): Bi-LSTM over (kept observation dims, one-hot action) items."""
+    """q_1(z | 20 pairs): Bi-LSTM over (kept observation dims, action) items.
 
-    def __init__(self, obs_features: int, n_actions: int, hidden: int, latent_dim: int) -> None:
+    A discrete action enters one-hot; a continuous one as its normalised vector in [-1, 1]^A.
+    """
+
+    def __init__(
+        self, obs_features: int, n_actions: int, hidden: int, latent_dim: int, continuous: bool = False
+    ) -> None:
         super().__init__()
         self.n_actions = n_actions
+        self.continuous = continuous
         self.lstm = BiLayerNormLSTM(obs_features + n_actions, hidden)
         self.head = GaussianHead(self.lstm.output_size, latent_dim)
 
     def forward(self, obs: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
-        """``obs``: (B, P, obs_features) kept dims; ``actions``: (B, P) long. Returns mu, logvar (B, latent)."""
-        one_hot = nn.functional.one_hot(actions, self.n_actions).to(obs.dtype)
-        return self.head(self.lstm(torch.cat((obs, one_hot), dim=-1)))
+        """``obs``: (B, P, obs_features) kept dims; ``actions``: (B, P) long or (B, P, A) float.
+
+        Returns mu, logvar (B, latent).
+        """
+        if self.continuous:
+            items = actions.to(obs.dtype)
+        else:
+            items = nn.functional.one_hot(actions, self.n_actions).to(obs.dtype)
+        return self.head(self.lstm(torch.cat((obs, items), dim=-1)))
 
 
 class LevelEncoderParts(nn.Module):

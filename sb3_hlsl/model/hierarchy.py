@@ -1,6 +1,7 @@
 """SkillHierarchy: all levels of the hierarchical VAE in one module (docs/algorithm.md, section 2).
 
-Levels are data, not code: level 1 has a primitive encoder and a categorical policy; every level
+Levels are data, not code: level 1 has a primitive encoder and a categorical policy (a Gaussian
+one on a box of actions, :mod:`sb3_hlsl.model.actions`); every level
 L >= 2 has encoder parts (bottom, top, heads) and a code decoder f_L. Encoding, teacher-forced
 decoding and sub-skill selection are written once for any level.
 
@@ -10,25 +11,28 @@ dimensions in ``obs_indices`` (the env's description says which: CartPole-mod dr
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Sequence
 
 import torch
 from torch import Tensor, nn
 
+from sb3_hlsl.model.actions import ActionSpec
 from sb3_hlsl.model.config import HierarchyConfig
-from sb3_hlsl.model.decoders import CodeDecoder, PrimitiveDecoder
+from sb3_hlsl.model.decoders import CodeDecoder, GaussianPrimitiveDecoder, PrimitiveDecoder
 from sb3_hlsl.model.encoders import LevelEncoderParts, PrimitiveEncoder, encode_level, encode_stages
 
 
 class PrimitiveLevel(nn.Module):
-    """Level 1: q_1 over (s, a) pairs and the categorical skill policy pi_1(a | s, z_1)."""
+    """Level 1: q_1 over (s, a) pairs and the skill policy pi_1(a | s, z_1), categorical or Gaussian."""
 
-    def __init__(self, obs_features: int, n_actions: int, config: HierarchyConfig) -> None:
+    def __init__(self, obs_features: int, actions: ActionSpec, config: HierarchyConfig) -> None:
         super().__init__()
-        self.encoder = PrimitiveEncoder(obs_features, n_actions, config.encoder_hidden, config.latent_dim)
-        self.decoder = PrimitiveDecoder(
-            obs_features, config.latent_dim, config.decoder_hidden, config.decoder_layers, n_actions
+        self.encoder = PrimitiveEncoder(
+            obs_features, actions.n, config.encoder_hidden, config.latent_dim, continuous=actions.continuous
         )
+        decoder = GaussianPrimitiveDecoder if actions.continuous else PrimitiveDecoder
+        self.decoder = decoder(obs_features, config.latent_dim, config.decoder_hidden, config.decoder_layers, actions.n)
 
 
 class HigherLevel(nn.Module):
@@ -47,7 +51,7 @@ class SkillHierarchy(nn.Module):
     """The levels Z_1 .. Z_L of skills, their encoders q_l and decoders (skill policies) pi_l.
 
     :param obs_dim: size of the env's (flat Box) observation.
-    :param n_actions: number of discrete actions.
+    :param n_actions: the number of discrete actions, or an :class:`ActionSpec` (a box of actions).
     :param obs_indices: observation dimensions the networks see (the env's ``network_obs_indices``).
     :param config: architecture sizes (paper values by default).
     """
@@ -55,7 +59,7 @@ class SkillHierarchy(nn.Module):
     def __init__(
         self,
         obs_dim: int,
-        n_actions: int,
+        n_actions: int | ActionSpec,
         obs_indices: Sequence[int] | None = None,
         config: HierarchyConfig | None = None,
     ) -> None:
@@ -64,14 +68,15 @@ class SkillHierarchy(nn.Module):
         indices = tuple(range(obs_dim)) if obs_indices is None else tuple(int(i) for i in obs_indices)
         if not indices or any(not 0 <= i < obs_dim for i in indices):
             raise ValueError(f"obs_indices {indices} must be a non-empty subset of range({obs_dim})")
-        if n_actions < 2:
-            raise ValueError(f"a skill policy needs at least 2 discrete actions, got {n_actions}")
+        actions = n_actions if isinstance(n_actions, ActionSpec) else ActionSpec(int(n_actions))
         self.obs_dim = obs_dim
-        self.n_actions = n_actions
+        self.actions = actions
+        #: discrete: the number of actions; continuous: the box's dimensions
+        self.n_actions = actions.n
         self.obs_indices = indices
         self.register_buffer("_obs_index", torch.tensor(indices, dtype=torch.long), persistent=False)
         features = len(indices)
-        levels: list[nn.Module] = [PrimitiveLevel(features, n_actions, self.config)]
+        levels: list[nn.Module] = [PrimitiveLevel(features, actions, self.config)]
         levels += [HigherLevel(level, features, self.config) for level in range(2, self.config.n_levels + 1)]
         self.levels = nn.ModuleList(levels)
 
@@ -157,11 +162,31 @@ class SkillHierarchy(nn.Module):
         return torch.cat(pieces)
 
     # ------------------------------------------------------------------ decoders
+    @property
+    def continuous(self) -> bool:
+        """Whether the primitive policy acts on a box (Gaussian) rather than discrete actions."""
+        return self.actions.continuous
+
     def primitive_logits(self, obs: Tensor, z1: Tensor) -> Tensor:
-        """pi_1 logits (..., n_actions) for full observations (..., obs_dim) and level-1 codes (..., latent)."""
+        """pi_1's output for full observations (..., obs_dim) and level-1 codes (..., latent).
+
+        Discrete: logits (..., n_actions). Continuous: the mean action (..., A) in normalised units.
+        """
         primitive = self.levels[0]
         assert isinstance(primitive, PrimitiveLevel)
         return primitive.decoder(self.keep(obs), z1)
+
+    def primitive_policy(self, obs: Tensor, z1: Tensor) -> Tensor:
+        """What a rollout records of pi_1: action probabilities (..., n_actions), or the mean action (..., A)."""
+        out = self.primitive_logits(obs, z1)
+        return out if self.continuous else torch.softmax(out, dim=-1)
+
+    def primitive_log_std(self) -> Tensor:
+        """(A,) log standard deviation of the Gaussian primitive (continuous actions only)."""
+        decoder = self.levels[0].decoder
+        if not isinstance(decoder, GaussianPrimitiveDecoder):
+            raise ValueError("the primitive policy is categorical: it has no standard deviation")
+        return decoder.log_std()
 
     def sub_skill(self, level: int, obs: Tensor, z: Tensor) -> Tensor:
         """f_level(s, z_level): the level-(level-1) code a level-``level`` skill selects in ``obs``."""
@@ -191,23 +216,45 @@ class SkillHierarchy(nn.Module):
             codes = self.sub_skill(lv, first, codes)  # (B, n_blocks, latent)
         return codes.repeat_interleave(t // codes.shape[1], dim=1)
 
+    def _teacher_codes(self, level: int, obs: Tensor, z: Tensor) -> Tensor:
+        """The level-1 code at every position: ``z`` tiled over the P pairs (level 1) or :meth:`step_codes`."""
+        self.config.check_level(level)
+        if level == 1:
+            return z.unsqueeze(1).expand(-1, obs.shape[1], -1)
+        return self.step_codes(level, obs, z)
+
     def action_log_probs(self, level: int, obs: Tensor, z: Tensor) -> Tensor:
-        """Teacher-forced log pi(.|s_t) at every position, float64: (B, T, n_actions).
+        """Teacher-forced log pi(.|s_t) at every position, float64: (B, T, n_actions) (discrete actions).
 
         Level 1: ``z`` (B, latent) is tiled over the P pairs. Level >= 2: codes per step from
         :meth:`step_codes`.
         """
-        self.config.check_level(level)
-        if level == 1:
-            codes = z.unsqueeze(1).expand(-1, obs.shape[1], -1)
-        else:
-            codes = self.step_codes(level, obs, z)
+        if self.continuous:
+            raise ValueError("a Gaussian primitive has densities, not a table of action probabilities")
+        codes = self._teacher_codes(level, obs, z)
         return torch.log_softmax(self.primitive_logits(obs, codes).double(), dim=-1)
+
+    def gaussian_log_probs(self, level: int, obs: Tensor, actions: Tensor, z: Tensor) -> tuple[Tensor, Tensor]:
+        """Continuous actions: teacher-forced ``(log N(u_t; mean, std^2), kernel)``, both (B, T) float64.
+
+        ``actions``: (B, T, A) normalised. ``kernel`` = exp(-0.5 * sum_d ((u - mean) / std)^2) is the
+        density relative to its peak, in (0, 1]: the continuous stand-in for the probability of the
+        recorded action in the tail (unlikelihood) term (docs/deviations.md, section 6).
+        """
+        mean = self.primitive_logits(obs, self._teacher_codes(level, obs, z)).double()  # (B, T, A)
+        log_std = self.primitive_log_std().double()  # (A,)
+        scaled = (actions.double() - mean) * torch.exp(-log_std)  # (B, T, A)
+        squared = (scaled * scaled).sum(-1)  # (B, T)
+        log_prob = -0.5 * squared - log_std.sum() - 0.5 * mean.shape[-1] * math.log(2.0 * math.pi)
+        return log_prob, torch.exp(-0.5 * squared)
 
     def log_probs(self, level: int, obs: Tensor, actions: Tensor, z: Tensor) -> Tensor:
         """Teacher-forced log pi(a_t | s_t) of the recorded ``actions`` (B, T): (B, T) float64.
 
         Padded positions are computed too (zero states, action 0); the loss masks them by length.
+        Continuous actions (B, T, A): the Gaussian log-density (:meth:`gaussian_log_probs`).
         """
+        if self.continuous:
+            return self.gaussian_log_probs(level, obs, actions, z)[0]
         logp = self.action_log_probs(level, obs, z)
         return logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)

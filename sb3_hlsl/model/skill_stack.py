@@ -71,7 +71,9 @@ class SkillStack:
 
         Rollouts, ``HLSL.predict`` and ``SkillWrapper`` all act through here, so training data and
         acting after training cannot drift apart: the softmax, then argmax (ties -> the lowest
-        action) or a draw from ``generator``.
+        action) or a draw from ``generator``. On a box of actions: ``(actions (B, A), means (B, A))``
+        in normalised units, the action being the mean or a Gaussian draw clipped to [-1, 1]
+        (``ActionSpec.to_env`` turns it into the env's units).
 
         :param obs: (B, obs_dim) full observations.
         :param deterministic: argmax actions, or sampled ones.
@@ -79,6 +81,16 @@ class SkillStack:
             follows a per-step code schedule).
         """
         z1 = self.primitive_code(obs) if code is None else code
+        if self.hierarchy.continuous:
+            mean = self.hierarchy.primitive_logits(obs, z1)  # (B, A) in [-1, 1]
+            if deterministic:
+                actions = mean
+            else:
+                std = torch.exp(self.hierarchy.primitive_log_std())
+                noise = torch.randn(mean.shape, generator=self.generator)
+                actions = torch.clamp(mean + std * noise, -1.0, 1.0)
+            self.advance()
+            return actions, mean
         probs = torch.softmax(self.hierarchy.primitive_logits(obs, z1), dim=-1)  # (B, A)
         if deterministic:
             actions = probs.argmax(dim=-1)

@@ -38,7 +38,7 @@ class Runner(Protocol):
     """B copies following their candidates: ``act`` gives the next primitive action of each."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """(B, D) observations -> (B,) int64 actions; advances every copy by one step."""
+        """(B, D) observations -> (B,) int64 actions (or (B, A) in the env's units); advances every copy."""
 
     def state(self) -> tuple[np.ndarray, ...]:
         """What :meth:`Candidates.resume` needs to continue these copies (arrays with B rows)."""
@@ -68,7 +68,7 @@ class _SkillRunner:
     def act(self, obs: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
             actions, _ = self.stack.act(torch.from_numpy(np.asarray(obs, dtype=np.float32)), self.deterministic)
-        return actions.numpy()
+        return self.stack.hierarchy.actions.to_env(actions.numpy())
 
     def state(self) -> tuple[np.ndarray, ...]:
         codes, steps = self.stack.state()

@@ -330,7 +330,8 @@ class SkillPlanner:
                 runner = self.candidates.start(index)
                 for _ in range(self.candidates.steps):
                     action = runner.act(np.asarray(obs, dtype=np.float32)[None])[0]
-                    obs, reward, terminated, truncated, info = env.step(int(action))
+                    step_action = action if np.ndim(action) else int(action)  # a box action stays a vector
+                    obs, reward, terminated, truncated, info = env.step(step_action)
                     total += float(reward)
                     length += 1
                     done = bool(terminated or truncated) or (max_steps is not None and length >= max_steps)

@@ -24,8 +24,10 @@ class TrajectoryBatch:
     """B padded trajectories (or, at level 1, B sets of (s, a) pairs).
 
     :param observations: (B, T, obs_dim) float32, FULL env observations (the model drops dims itself).
-    :param actions: (B, T) int64 recorded (possibly relabelled) actions.
-    :param probs: (B, T, n_actions) float32 action probabilities of the policy that acted.
+    :param actions: (B, T) int64 recorded (possibly relabelled) actions; on a box of actions
+        (B, T, A) float32 normalised actions in [-1, 1] (:mod:`sb3_hlsl.model.actions`).
+    :param probs: (B, T, n_actions) float32 action probabilities of the policy that acted; on a box
+        of actions its mean actions (B, T, A).
     :param lengths: (B,) int64 valid steps; T for level-1 pair sets and for reset-mode runs.
     :param level: the level whose skill produced the rows (1 for primitive pair sets).
     :param source: (B,) int64 which set made each row (see the sampler's label names), for logging

@@ -20,6 +20,7 @@ from sb3_hlsl.sampling.repulsion import (
     confidence_band_mask,
     edge_flip_mask,
     flip_actions,
+    flip_continuous_actions,
 )
 from sb3_hlsl.sampling.rollout import rollout
 
@@ -27,13 +28,16 @@ from sb3_hlsl.sampling.rollout import rollout
 PRIMITIVE_SETS = ("argmax", "high", "mid", "low")
 
 
-def _pairs_batch(obs: Tensor, probs: Tensor, z: Tensor, n_sets: int) -> TrajectoryBatch:
-    """Pairs labelled with the greedy action of ``probs`` (the primitive under each row's skill)."""
+def _pairs_batch(obs: Tensor, probs: Tensor, z: Tensor, n_sets: int, continuous: bool = False) -> TrajectoryBatch:
+    """Pairs labelled with the greedy action of ``probs`` (the primitive under each row's skill).
+
+    ``continuous``: ``probs`` are the policy's mean actions, which are then the labels themselves.
+    """
     b, p, _ = obs.shape
     source = torch.arange(n_sets).repeat_interleave(b // n_sets)
     return TrajectoryBatch(
         observations=obs,
-        actions=probs.argmax(-1),
+        actions=probs.clone() if continuous else probs.argmax(-1),
         probs=probs,
         lengths=torch.full((b,), p, dtype=torch.long),
         level=1,
@@ -43,18 +47,31 @@ def _pairs_batch(obs: Tensor, probs: Tensor, z: Tensor, n_sets: int) -> Trajecto
 
 
 def random_action_pairs(ctx: SamplingContext, n_sequences: int, n_pairs: int) -> tuple[TrajectoryBatch, int]:
-    """The first primitive data: from reset, ``n_pairs`` uniformly random actions (reset on a fall)."""
-    env, n_actions = ctx.env_factory(n_sequences), ctx.hierarchy.n_actions
+    """The first primitive data: from reset, ``n_pairs`` uniformly random actions (reset on a fall).
+
+    On a box of actions the draws are uniform over the box (normalised: [-1, 1]^A), and each is its
+    own "policy output" (as a one-hot is for a discrete draw).
+    """
+    env, spec = ctx.env_factory(n_sequences), ctx.hierarchy.actions
+    n_actions = spec.n
     obs_np = env.reset()
     obs = torch.zeros(n_sequences, n_pairs, obs_np.shape[1])
-    actions = ctx.rng.integers(0, n_actions, size=(n_sequences, n_pairs))
+    actions: np.ndarray
+    if spec.continuous:
+        actions = ctx.rng.uniform(-1.0, 1.0, size=(n_sequences, n_pairs, n_actions)).astype(np.float32)
+    else:
+        actions = ctx.rng.integers(0, n_actions, size=(n_sequences, n_pairs))
     for t in range(n_pairs):
         obs[:, t] = torch.from_numpy(np.asarray(obs_np, dtype=np.float32))
-        obs_np, terminated = env.step(actions[:, t])
+        obs_np, terminated = env.step(spec.to_env(actions[:, t]))
         if terminated.any():
             obs_np = env.reset(terminated)
-    acts = torch.from_numpy(actions).long()
-    probs = torch.nn.functional.one_hot(acts, n_actions).float()
+    if spec.continuous:
+        acts = torch.from_numpy(actions)
+        probs = acts.clone()
+    else:
+        acts = torch.from_numpy(actions).long()
+        probs = torch.nn.functional.one_hot(acts, n_actions).float()
     batch = TrajectoryBatch(obs, acts, probs, torch.full((n_sequences,), n_pairs, dtype=torch.long), level=1)
     return batch, n_sequences * n_pairs
 
@@ -80,7 +97,8 @@ def nonbootstrap_pairs(
     batch, _ = rollout(ctx.hierarchy, 1, codes, ctx.env_factory(b), mode="reset")
     keep = torch.arange(n_rounds) * 2 * block
     # At these positions z* is the acting code, so the rollout's own probabilities are the labels.
-    return _pairs_batch(batch.observations[:, keep], batch.probs[:, keep], z, n_sets), b * codes.shape[1]
+    pairs = _pairs_batch(batch.observations[:, keep], batch.probs[:, keep], z, n_sets, ctx.hierarchy.continuous)
+    return pairs, b * codes.shape[1]
 
 
 def bootstrap_pairs(
@@ -144,8 +162,8 @@ def bootstrap_pairs(
     positions, n_edges = bootstrap_positions([np.asarray(e, dtype=np.int64) for e in ends], buffer_len, rng=rng)
     obs = buffer[torch.arange(b).unsqueeze(1), torch.from_numpy(positions)]  # (B, 20, obs_dim)
     with torch.no_grad():
-        logits = hierarchy.primitive_logits(obs, z.unsqueeze(1).expand(-1, obs.shape[1], -1))
-    return _pairs_batch(obs, torch.softmax(logits, dim=-1), z, n_sets), env_steps, n_edges
+        policy = hierarchy.primitive_policy(obs, z.unsqueeze(1).expand(-1, obs.shape[1], -1))
+    return _pairs_batch(obs, policy, z, n_sets, hierarchy.continuous), env_steps, n_edges
 
 
 def apply_repulsion_labels(
@@ -158,10 +176,17 @@ def apply_repulsion_labels(
     """Flip labels of the repulsion rows (source 1, 2, 3 = high, mid, low) in place and return the batch.
 
     Rollouts stay greedy; only the recorded labels change, at the pairs whose confidence falls in
-    the set's rank band (plus, for bootstrap data, the slots just before a fall).
+    the set's rank band (plus, for bootstrap data, the slots just before a fall). On a box of
+    actions (float labels (B, P, A)) the confidence is how far the mean action is from the box's
+    centre, and a flipped label is drawn from the opposite half of the box
+    (:func:`~sb3_hlsl.sampling.repulsion.flip_continuous_actions`; docs/deviations.md, section 6).
     """
+    continuous = batch.actions.is_floating_point()
     actions = batch.actions.numpy().copy()
-    confidence = batch.probs.max(-1).values.double().numpy()
+    if continuous:
+        confidence = batch.probs.abs().mean(-1).double().numpy()  # (B, P): |mean| in [0, 1]
+    else:
+        confidence = batch.probs.max(-1).values.double().numpy()
     source = batch.source.numpy()
     for label, name in enumerate(PRIMITIVE_SETS):
         if name == "argmax":
@@ -173,6 +198,9 @@ def apply_repulsion_labels(
         flip = confidence_band_mask(confidence[rows], lo, hi)
         if n_edges is not None:
             flip |= edge_flip_mask(n_edges[rows], actions.shape[1], cap=edge_cap)
-        actions[rows] = flip_actions(actions[rows], flip, n_actions, rng)
-    batch.actions = torch.from_numpy(actions).long()
+        if continuous:
+            actions[rows] = flip_continuous_actions(actions[rows], flip, rng)
+        else:
+            actions[rows] = flip_actions(actions[rows], flip, n_actions, rng)
+    batch.actions = torch.from_numpy(actions) if continuous else torch.from_numpy(actions).long()
     return batch

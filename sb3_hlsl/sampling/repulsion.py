@@ -30,6 +30,7 @@ __all__ = [
     "confidence_band_mask",
     "edge_flip_mask",
     "flip_actions",
+    "flip_continuous_actions",
 ]
 
 #: (lo, hi) sorted-confidence ranks (ascending, inclusive) of the three repulsion sets.
@@ -117,6 +118,33 @@ def flip_actions(
     out = actions.copy()
     offsets = rng.integers(1, n_actions, size=int(flip.sum()))  # (n_flipped,)
     out[flip] = ((actions[flip] + offsets) % n_actions).astype(actions.dtype)
+    return out
+
+
+def flip_continuous_actions(actions: np.ndarray, flip: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The box analogue of :func:`flip_actions`: a flipped label moves to the opposite half of the box.
+
+    Per action dimension, ``u' = -s * v`` with ``s`` the sign of the label (a random sign where it is
+    exactly 0) and ``v ~ U(0, 1)``: a uniform draw from the half of [-1, 1] that the label is not in.
+    With two discrete actions ("push left" / "push right" as the two halves of a 1-D box) this is
+    "the other action"; it stays a *different* action for every label, including labels near the
+    centre, which a plain mirror ``-u`` would leave where they were (docs/deviations.md, section 6).
+
+    :param actions: (B, P, A) normalised labels in [-1, 1].
+    :param flip: (B, P) bool mask of the pairs to flip (every dimension of a flipped pair moves).
+    :param rng: source of randomness.
+    :returns: (B, P, A) new labels, float32; the input is not modified.
+    """
+    actions = np.asarray(actions, dtype=np.float32)
+    flip = np.asarray(flip, dtype=bool)
+    if actions.ndim != 3 or flip.shape != actions.shape[:2]:
+        raise ValueError(f"need actions (B, P, A) and flip (B, P), got {actions.shape} and {flip.shape}")
+    out = actions.copy()
+    chosen = actions[flip]  # (n_flipped, A)
+    sign = np.sign(chosen)
+    zero = sign == 0
+    sign[zero] = rng.choice([-1.0, 1.0], size=int(zero.sum()))
+    out[flip] = (-sign * rng.uniform(0.0, 1.0, size=chosen.shape)).astype(np.float32)
     return out
 
 

@@ -93,10 +93,14 @@ def rollout(
         if start_mask is not None and not start_mask.all():
             obs_np = env.reset(~start_mask)
 
-    obs_dim, n_actions = hierarchy.obs_dim, hierarchy.n_actions
+    obs_dim, n_actions, spec = hierarchy.obs_dim, hierarchy.n_actions, hierarchy.actions
     observations = torch.zeros(b, t_max, obs_dim)
-    actions = torch.zeros(b, t_max, dtype=torch.long)
-    probs = torch.full((b, t_max, n_actions), PAD_PROB)
+    if spec.continuous:  # normalised actions and the policy's means, (B, T, A) each
+        actions = torch.zeros(b, t_max, n_actions)
+        probs = torch.zeros(b, t_max, n_actions)
+    else:
+        actions = torch.zeros(b, t_max, dtype=torch.long)
+        probs = torch.full((b, t_max, n_actions), PAD_PROB)
     codes_seen = {lv: torch.zeros(b, t_max, hierarchy.latent_dim) for lv in range(1, level)} if record_codes else {}
     lengths = np.full(b, t_max, dtype=np.int64)
     alive = np.ones(b, dtype=bool)
@@ -115,8 +119,9 @@ def rollout(
         probs[:, t] = p
         for lv in codes_seen:
             codes_seen[lv][:, t] = stack.codes[lv]
+        env_actions = spec.to_env(a.numpy())
         if mode == "stop":
-            obs_np, terminated = env.step(a.numpy(), alive)
+            obs_np, terminated = env.step(env_actions, alive)
             newly = terminated & alive
             lengths[newly] = t + 1
             ended |= newly
@@ -124,7 +129,7 @@ def rollout(
             if not alive.any():
                 break
         else:
-            obs_np, terminated = env.step(a.numpy())
+            obs_np, terminated = env.step(env_actions)
             if terminated.any():
                 ended |= terminated
                 obs_np = env.reset(terminated)
@@ -133,7 +138,7 @@ def rollout(
     pad = torch.arange(t_max).unsqueeze(0) >= lengths_t.unsqueeze(1)  # (B, T)
     observations[pad] = 0.0
     actions[pad] = 0
-    probs[pad] = PAD_PROB
+    probs[pad] = 0.0 if spec.continuous else PAD_PROB
     for lv in codes_seen:
         codes_seen[lv][pad] = 0.0
     batch = TrajectoryBatch(

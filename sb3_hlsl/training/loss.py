@@ -138,6 +138,7 @@ def elbo_loss(
     tail_w: Tensor,
     kl: Tensor,
     beta: float,
+    tail_prob: Tensor | None = None,
 ) -> LossTerms:
     """Negative ELBO of a batch as sums over samples and positions.
 
@@ -149,12 +150,15 @@ def elbo_loss(
     :param tail_w: (B, T) or (1, T) tail weights.
     :param kl: (B,) per-sample KL to the prior (see :func:`kl_standard_normal`).
     :param beta: KL weight.
+    :param tail_prob: (B, T) what the tail term reads as "the probability of the recorded action";
+        None: ``exp(log_prob)`` (discrete actions). A Gaussian's density can exceed 1, so continuous
+        actions pass its peak-relative kernel instead (docs/deviations.md, section 6).
     """
     lp = log_prob.to(torch.float64)  # (B, T)
-    p = torch.exp(lp)  # (B, T)
+    p = torch.exp(lp) if tail_prob is None else tail_prob.to(torch.float64)  # (B, T)
     nw = normal_w.to(device=lp.device, dtype=torch.float64)
     tw = tail_w.to(device=lp.device, dtype=torch.float64)
-    nll = (nw * -torch.log(p + LOG_EPS)).sum()
+    nll = (nw * -torch.log(p + LOG_EPS)).sum() if tail_prob is None else (nw * -lp).sum()
     unlikelihood = (tw * -torch.log(1.0 - p + LOG_EPS)).sum()
     reconstruction = nll + unlikelihood
     kl_sum = kl.to(torch.float64).sum()

@@ -165,12 +165,16 @@ def elbo_terms(
         lengths = batch.lengths
         horizon = hierarchy.horizon(level)
     z = mu + torch.exp(0.5 * logvar) * eps
-    log_prob = hierarchy.log_probs(level, batch.observations, batch.actions, z)  # (B, T) float64
+    tail_prob = None
+    if hierarchy.continuous:
+        log_prob, tail_prob = hierarchy.gaussian_log_probs(level, batch.observations, batch.actions, z)  # (B, T)
+    else:
+        log_prob = hierarchy.log_probs(level, batch.observations, batch.actions, z)  # (B, T) float64
     if position_weights is None:
         position_weights = loss_position_weights(lengths, horizon, default_tail_length(level), mask_padding)
     normal_w, tail_w = position_weights
     kl = kl_free_bits(mu, logvar, free_bits if level >= 2 else 0.0)
-    return elbo_loss(log_prob, normal_w, tail_w, kl, beta)
+    return elbo_loss(log_prob, normal_w, tail_w, kl, beta, tail_prob)
 
 
 def clip_gradients_(grads: list[Tensor], clip_value: float, clip_norm: float) -> Tensor:
