@@ -30,7 +30,7 @@ def test_action_spec_maps_the_box_and_rejects_what_it_cannot_bound():
     u = np.array([[-1.0, -1.0], [0.0, 0.0], [1.0, 1.0], [3.0, -5.0]], dtype=np.float32)
     np.testing.assert_allclose(BOX.to_env(u), [[-2, 0], [0, 0.5], [2, 1], [2, 0]])  # clipped to the box
     np.testing.assert_allclose(BOX.from_env(BOX.to_env(u[:3])), u[:3], atol=1e-6)
-    with pytest.raises(ValueError, match=r"finite bounds.*ClipAction or RescaleAction"):
+    with pytest.raises(ValueError, match=r"finite bounds.*TransformAction"):
         ActionSpec.from_space(spaces.Box(-np.inf, np.inf, (1,)))
     with pytest.raises(ValueError, match="high > low"):
         ActionSpec(1, (1.0,), (1.0,))

@@ -412,9 +412,8 @@ def test_batch_reseed_reproduces_resets() -> None:
     assert not np.array_equal(out[3], first[3])
 
 
-def test_gym_batch_env_rejects_non_discrete_or_non_box() -> None:
-    with pytest.raises(TypeError, match=r"Discrete action space.*Box"):
-        GymBatchEnv("Pendulum-v1", 2)
+def test_gym_batch_env_takes_box_actions_and_rejects_non_box_observations() -> None:
+    assert isinstance(GymBatchEnv("Pendulum-v1", 2).action_space, gym.spaces.Box)  # a bounded box is supported
     with pytest.raises(TypeError, match="Box observation space"):
         GymBatchEnv("FrozenLake-v1", 2)
 

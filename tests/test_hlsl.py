@@ -589,7 +589,7 @@ def test_zero_budget_trains_nothing() -> None:
     [
         (gym.spaces.Box(-1, 1, (4,)), gym.spaces.MultiDiscrete([2, 3]), r"got MultiDiscrete.*one Discrete index"),
         (gym.spaces.Box(-1, 1, (4,)), gym.spaces.MultiBinary(3), r"got MultiBinary.*one Discrete index"),
-        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Box(-np.inf, np.inf, (2,)), r"infinite bounds.*ClipAction"),
+        (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Box(-np.inf, np.inf, (2,)), r"infinite bounds.*TransformAction"),
         (gym.spaces.Box(-1, 1, (4,)), gym.spaces.Box(-1, 1, (2, 2)), r"got shape \(2, 2\).*Flatten the actions"),
         (gym.spaces.Dict({"x": gym.spaces.Box(-1, 1, (2,))}), gym.spaces.Discrete(2), r"a Dict space.*Flatten"),
         (gym.spaces.Box(0, 255, (64, 64, 3)), gym.spaces.Discrete(2), r"got shape \(64, 64, 3\) \(an image"),

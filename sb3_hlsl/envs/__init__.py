@@ -1,5 +1,9 @@
 """Environments: CartPole-mod (single and batched), the ``BatchEnv`` interface and its Gymnasium adaptor.
 
+Continuous control: :class:`BatchPendulum` and :class:`BatchMountainCarContinuous` are NumPy twins of
+Gymnasium's Pendulum-v1 and MountainCarContinuous-v0 (``make_batch_env`` picks them), and
+:class:`GymBatchEnv` serves any other env with a finite 1-D ``Box`` action space.
+
 Importing this module registers the Gymnasium ids (guarded, so re-imports do not warn):
 
 - ``"CartPole-mod"``: the HLSL training env (45-degree angle limit, |x| <= 1000, 1000-step limit);
@@ -28,7 +32,10 @@ from sb3_hlsl.envs.cartpole_mod import (
     cartpole_terminated,
     cartpole_update,
 )
+from sb3_hlsl.envs.continuous_batch import ContinuousBatchEnv
 from sb3_hlsl.envs.descriptor import EnvDescriptor, env_descriptor
+from sb3_hlsl.envs.mountain_car_batch import BatchMountainCarContinuous
+from sb3_hlsl.envs.pendulum_batch import BatchPendulum
 
 __all__ = [
     "CARTPOLE_MOD_EVAL_ID",
@@ -37,7 +44,10 @@ __all__ = [
     "BatchCartPoleMod",
     "BatchEnv",
     "BatchEnvFactory",
+    "BatchMountainCarContinuous",
+    "BatchPendulum",
     "CartPoleModEnv",
+    "ContinuousBatchEnv",
     "EnvDescriptor",
     "GymBatchEnv",
     "cartpole_step",

@@ -2,14 +2,22 @@
 
 HLSL samples on the order of 10^8 environment steps per training run. Stepping one Gymnasium env at
 a time in Python would take hours, so the samplers talk to a *batch* of B copies of the env through
-the small interface below: one call steps every copy. CartPole-mod implements it in NumPy
-(:class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`); any Discrete/Box Gymnasium env gets it
-through :class:`~sb3_hlsl.envs.batch.GymBatchEnv`.
+the small interface below: one call steps every copy. CartPole-mod, Pendulum-v1 and
+MountainCarContinuous-v0 implement it in NumPy (:class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`,
+:class:`~sb3_hlsl.envs.pendulum_batch.BatchPendulum`,
+:class:`~sb3_hlsl.envs.mountain_car_batch.BatchMountainCarContinuous`); any Gymnasium env with a
+``Discrete`` or finite 1-D ``Box`` action space and a 1-D ``Box`` observation space gets it through
+:class:`~sb3_hlsl.envs.batch.GymBatchEnv`.
 
 Conventions (shapes use B = ``num_envs``, D = observation size, S = state size):
 
 - observations are ``float32`` arrays of shape ``(B, D)``; a copy's observation is what the single
   env would return;
+- actions: for a ``Discrete(n)`` action space an integer array ``(B,)`` of indices ``0 .. n-1``; for
+  a ``Box`` of shape ``(A,)`` (1-D, finite bounds) a float array ``(B, A)``, cast to the space's
+  dtype (float32) before use. Box actions outside the bounds are allowed and clipped exactly as the
+  Gymnasium env clips them (a NumPy twin reproduces the env's own clipping; ``GymBatchEnv`` hands
+  the action to the env unchanged); NaN actions are refused;
 - ``terminated`` is a bool array ``(B,)``; a copy that ended stays where it is until it is reset or
   its state is written (it is never stepped implicitly);
 - ``mask`` arguments are bool arrays ``(B,)`` that select the copies a call acts on; ``None`` means
@@ -39,8 +47,13 @@ class BatchEnv(Protocol):
     num_envs: int
     #: the observation space of ONE copy (a ``Box`` of shape ``(D,)``)
     observation_space: spaces.Box
-    #: the action space of ONE copy (a ``Discrete``)
-    action_space: spaces.Discrete
+    @property
+    def action_space(self) -> spaces.Discrete | spaces.Box:
+        """The action space of ONE copy: a ``Discrete``, or a 1-D ``Box`` ``(A,)`` with finite bounds.
+
+        (A read-only member, so an implementation may declare the narrower ``Discrete`` or ``Box``.)
+        """
+
     @property
     def hlsl_descriptor(self) -> EnvDescriptor:
         """What HLSL knows about the env: which dimensions the networks see, position, angle."""
@@ -52,8 +65,10 @@ class BatchEnv(Protocol):
         """Reset the copies in ``mask`` (all if None); return the observations of ALL copies ``(B, D)``."""
 
     def step(self, actions: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Step the copies in ``mask`` with ``actions`` (int array ``(B,)``; entries outside the mask are ignored).
+        """Step the copies in ``mask`` with ``actions``; entries outside the mask are ignored.
 
+        ``actions`` is an int array ``(B,)`` for a ``Discrete`` action space, a float array ``(B, A)``
+        for a ``Box`` of shape ``(A,)`` (out-of-box values are clipped as the env clips them).
         Returns ``(observations (B, D), terminated (B,))``; copies outside the mask report ``False``.
         """
 

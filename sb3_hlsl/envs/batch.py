@@ -1,10 +1,12 @@
 """``BatchEnv`` over any Gymnasium env, and the factory that picks the fast path when there is one.
 
-HLSL's samplers only talk to :class:`~sb3_hlsl.envs.base.BatchEnv`. CartPole-mod has a vectorised
-NumPy implementation (:class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`); every other env with a
-``Discrete`` action space and a 1-D ``Box`` observation space is served by :class:`GymBatchEnv`, which
-holds B ordinary env instances and steps them in a Python loop (slow, but it works for any env).
-:func:`make_batch_env` chooses between the two.
+HLSL's samplers only talk to :class:`~sb3_hlsl.envs.base.BatchEnv`. CartPole-mod, Pendulum-v1 and
+MountainCarContinuous-v0 have vectorised NumPy implementations
+(:class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`, :class:`~sb3_hlsl.envs.pendulum_batch.BatchPendulum`,
+:class:`~sb3_hlsl.envs.mountain_car_batch.BatchMountainCarContinuous`); every other env with a
+``Discrete`` or finite 1-D ``Box`` action space and a 1-D ``Box`` observation space is served by
+:class:`GymBatchEnv`, which holds B ordinary env instances and steps them in a Python loop (slow,
+but it works for any env). :func:`make_batch_env` chooses between them.
 """
 
 from __future__ import annotations
@@ -16,26 +18,72 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+from gymnasium.envs.classic_control.continuous_mountain_car import Continuous_MountainCarEnv
+from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv
+from sb3_hlsl.envs.continuous_batch import check_box_actions
 from sb3_hlsl.envs.descriptor import EnvDescriptor, EnvFactory, env_descriptor
+from sb3_hlsl.envs.mountain_car_batch import BatchMountainCarContinuous
+from sb3_hlsl.envs.pendulum_batch import BatchPendulum
 
 __all__ = ["GymBatchEnv", "make_batch_env"]
 
 
-def _check_spaces(env: gym.Env) -> tuple[spaces.Discrete, spaces.Box]:
-    """HLSL's decoders output a categorical action and read a flat vector: insist on Discrete / 1-D Box."""
+_SUPPORTED = (
+    "HLSL supports a Discrete or a 1-D float Box action space with finite bounds, and a 1-D Box observation space"
+)
+
+
+def _check_spaces(env: gym.Env) -> tuple[spaces.Discrete | spaces.Box, spaces.Box]:
+    """HLSL's decoders output one categorical or one bounded vector action and read a flat vector.
+
+    Insist on Discrete / finite 1-D float Box actions and 1-D Box observations, and say how to get there.
+    """
     act, obs = env.action_space, env.observation_space
-    if not isinstance(act, spaces.Discrete):
+    if isinstance(act, spaces.Box):
+        if len(act.shape) != 1 or not np.issubdtype(act.dtype, np.floating):
+            raise TypeError(
+                f"{_SUPPORTED}, but the env has the Box action space {act!r} (shape {act.shape}, dtype "
+                f"{act.dtype}); wrap the env in a gymnasium.ActionWrapper that maps a flat float vector onto "
+                f"it (observation_space={obs!r})"
+            )
+        if not (np.all(np.isfinite(act.low)) and np.all(np.isfinite(act.high))):
+            raise TypeError(
+                f"{_SUPPORTED}, but the env has the unbounded action space {act!r}: the policy's actions "
+                "are squashed into the box, so every bound must be finite. Declare finite bounds with "
+                "gymnasium.wrappers.TransformAction(env, lambda a: a, gymnasium.spaces.Box(low, high, "
+                f"{act.shape}, np.float32)). gymnasium.wrappers.ClipAction cannot: it declares infinite bounds "
+                "itself (remove it if the env has it), and RescaleAction refuses infinite components"
+            )
+    elif isinstance(act, (spaces.MultiDiscrete, spaces.MultiBinary)):
         raise TypeError(
-            f"HLSL needs a Discrete action space, but the env has action_space={act!r} "
-            f"(observation_space={obs!r})"
+            f"{_SUPPORTED}, but the env has the {type(act).__name__} action space {act!r}: one categorical "
+            "action per step is needed. Wrap the env in a gymnasium.ActionWrapper that maps a single "
+            "Discrete(prod of the sizes) index onto the vector of choices"
+        )
+    elif not isinstance(act, spaces.Discrete):
+        raise TypeError(
+            f"HLSL needs a Discrete action space or a 1-D Box with finite bounds, but the env has "
+            f"action_space={act!r} (observation_space={obs!r})"
+        )
+    if isinstance(obs, spaces.Box) and len(obs.shape) > 1:
+        raise TypeError(
+            f"{_SUPPORTED}, but the env has the image-like observation space {obs!r} (shape {obs.shape}): "
+            "HLSL's networks read a flat vector. Reduce it to features with a gymnasium.ObservationWrapper "
+            "(gymnasium.wrappers.FlattenObservation makes it 1-D, pixel by pixel)"
+        )
+    if isinstance(obs, (spaces.Dict, spaces.Tuple)):
+        raise TypeError(
+            f"{_SUPPORTED}, but the env has the {type(obs).__name__} observation space {obs!r}: HLSL needs one "
+            "flat 1-D Box observation space; wrap the env in gymnasium.wrappers.FlattenObservation"
         )
     if not isinstance(obs, spaces.Box) or len(obs.shape) != 1:
         raise TypeError(
             f"HLSL needs a 1-D Box observation space, but the env has observation_space={obs!r} "
-            f"(action_space={act!r})"
+            f"(action_space={act!r}); {_SUPPORTED}: gymnasium.wrappers.FlattenObservation turns "
+            "Discrete / MultiDiscrete observations into a 1-D Box (one-hot)"
         )
     return act, obs
 
@@ -54,9 +102,12 @@ def _time_limit(env: gym.Env) -> int | None:
 
 
 class GymBatchEnv:
-    """``BatchEnv`` over B instances of a Gymnasium env (``Discrete`` actions, 1-D ``Box`` observations).
+    """``BatchEnv`` over B Gymnasium envs (``Discrete`` or finite 1-D ``Box`` actions, 1-D ``Box`` observations).
 
-    Actions are indices ``0 .. n-1``; ``Discrete(n, start=s)`` envs receive ``index + s``.
+    ``Discrete`` actions are indices ``0 .. n-1``; ``Discrete(n, start=s)`` envs receive ``index + s``.
+    ``Box`` actions are float arrays ``(B, A)``, cast to the space's dtype (float32, what the env gets
+    from ``action_space.sample()``) and handed to each env as its row, unclipped: the env clips them
+    as it does (Gymnasium's classic envs clip to their bounds).
 
     An episode of a copy *ends* when the env returns ``terminated`` OR ``truncated``: a skill rollout
     cannot continue past a time limit either, so truncation counts as an end and is reported in the
@@ -67,7 +118,8 @@ class GymBatchEnv:
     State save/restore (:meth:`get_state` / :meth:`set_state`) works when the unwrapped env has
     ``get_state()`` and ``set_state(state)`` methods (``set_state`` returning the observation, as
     :class:`~sb3_hlsl.envs.cartpole_mod.CartPoleModEnv` does), or for Gymnasium's classic
-    ``CartPoleEnv`` (its observation is its ``state``). :meth:`set_state` first resets the copy, so its
+    ``CartPoleEnv`` (its observation is its ``state``), ``PendulumEnv`` and ``Continuous_MountainCarEnv``
+    (their ``state`` attribute). :meth:`set_state` first resets the copy, so its
     wrappers (``TimeLimit`` counter, ``OrderEnforcing``) start a new episode, then writes the state
     into the unwrapped env; wrappers that transform observations are therefore not supported there.
 
@@ -107,11 +159,11 @@ class GymBatchEnv:
             raise
         self.envs: list[gym.Env] = [first] + [factory() for _ in range(int(num_envs) - 1)]
         self.num_envs = int(num_envs)
-        self.action_space: spaces.Discrete = act
+        self.action_space: spaces.Discrete | spaces.Box = act
         self.observation_space: spaces.Box = obs
         self.hlsl_descriptor: EnvDescriptor = env_descriptor(first)
-        self._n_actions = int(act.n)
-        self._action_start = int(act.start)
+        self._n_actions = int(act.n) if isinstance(act, spaces.Discrete) else 0
+        self._action_start = int(act.start) if isinstance(act, spaces.Discrete) else 0
         self._obs = np.zeros((self.num_envs, obs.shape[0]), dtype=np.float32)
         self._ended = np.zeros(self.num_envs, dtype=bool)
         self._valid = np.zeros(self.num_envs, dtype=bool)
@@ -135,6 +187,8 @@ class GymBatchEnv:
         return m
 
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
+        if isinstance(self.action_space, spaces.Box):
+            return check_box_actions(actions, self.num_envs, self.action_space)
         a = np.asarray(actions)
         if a.shape != (self.num_envs,):
             raise ValueError(
@@ -174,6 +228,8 @@ class GymBatchEnv:
                 return np.array(base.state, dtype=np.float32)
 
             return get, put
+        if isinstance(base, (PendulumEnv, Continuous_MountainCarEnv)) and type(base) in _TWINS:
+            return _classic_state_accessors(base)
         raise NotImplementedError(
             f"{type(base).__name__} cannot save/restore its state: HLSL's get_state/set_state need the "
             "unwrapped env to define get_state() -> np.ndarray (float vector) and set_state(state) -> "
@@ -209,8 +265,10 @@ class GymBatchEnv:
         a = self._check_actions(actions)
         m = self._check_mask(mask)
         self._require_valid(m, "step")
+        box = isinstance(self.action_space, spaces.Box)
         for i in np.flatnonzero(m & ~self._ended):
-            obs, _, terminated, truncated, _ = self.envs[i].step(int(a[i]) + self._action_start)
+            action = a[i].copy() if box else int(a[i]) + self._action_start
+            obs, _, terminated, truncated, _ = self.envs[i].step(action)
             self._obs[i] = obs
             self._ended[i] = bool(terminated or truncated)
         return self._obs.copy(), self._ended & m
@@ -255,6 +313,63 @@ class GymBatchEnv:
             env.close()
 
 
+def _classic_state_accessors(
+    base: PendulumEnv | Continuous_MountainCarEnv,
+) -> tuple[Callable[[], np.ndarray], Callable[[np.ndarray], Any]]:
+    """``state`` get/put for Pendulum and MountainCarContinuous, matching their NumPy twins' semantics.
+
+    MountainCarContinuous keeps its state as float32 after a step (float64 after a reset) and steps in
+    that precision, so a state of float32 numbers is written back as float32: the copy then continues
+    exactly as it would have, and as :class:`BatchMountainCarContinuous` does.
+    """
+
+    def get() -> np.ndarray:
+        if getattr(base, "state", None) is None:
+            raise RuntimeError(f"{type(base).__name__} has no state before reset()")
+        return np.array(base.state, dtype=np.float64)
+
+    def put(state: np.ndarray) -> np.ndarray:
+        s = np.array(state, dtype=np.float64)
+        if isinstance(base, PendulumEnv):
+            base.state = s
+            base.last_u = None
+            return base._get_obs()
+        s32 = s.astype(np.float32)
+        base.state = s32 if np.array_equal(s32, s) else s  # type: ignore[assignment]
+        return s32
+
+    return get, put
+
+
+#: Gymnasium envs with a NumPy twin, by exact unwrapped class
+_TWINS: dict[type, type[BatchPendulum] | type[BatchMountainCarContinuous]] = {
+    PendulumEnv: BatchPendulum,
+    Continuous_MountainCarEnv: BatchMountainCarContinuous,
+}
+
+
+def _fast_twin(env: gym.Env, num_envs: int, seed: int | None, time_limit: bool) -> BatchEnv | None:
+    """The NumPy twin of ``env`` (possibly wrapped), or None when there is none.
+
+    Pendulum-v1 and MountainCarContinuous-v0 get theirs only when the wrappers change neither space
+    (an ``ActionWrapper`` such as RescaleAction would change what an action means): they go through
+    :class:`GymBatchEnv` otherwise. The unwrapped class must be the Gymnasium class itself, not a
+    subclass that may step differently.
+    """
+    base = env.unwrapped
+    limit = _time_limit(env) if time_limit else None
+    if isinstance(base, CartPoleModEnv):
+        return BatchCartPoleMod.from_env(env, num_envs, seed=seed, max_episode_steps=limit)
+    twin = _TWINS.get(type(base))
+    if twin is None:
+        return None
+    chain = _wrapper_chain(env)
+    transformed = any(isinstance(w, (gym.ActionWrapper, gym.ObservationWrapper)) for w in chain)
+    if transformed or env.action_space != base.action_space or env.observation_space != base.observation_space:
+        return None
+    return twin.from_env(env, num_envs, seed=seed, max_episode_steps=limit)
+
+
 def make_batch_env(
     env: gym.Env | str | EnvFactory | BatchEnv,
     num_envs: int,
@@ -263,12 +378,15 @@ def make_batch_env(
 ) -> BatchEnv:
     """A ``BatchEnv`` of ``num_envs`` copies of ``env``.
 
-    ``time_limit=False`` drops the ``TimeLimit`` of the CartPole-mod fast path: HLSL's training
+    ``time_limit=False`` drops the ``TimeLimit`` of the NumPy fast paths: HLSL's training
     rollouts restart from set states and never need the episode cap (docs/algorithm.md, section 0.1), and a 4-level
     skill (3430 steps) is longer than CartPole-mod's 1000-step limit.
 
-    CartPole-mod (a :class:`CartPoleModEnv`, possibly wrapped, or an id that makes one) gets the
-    vectorised :class:`BatchCartPoleMod` with the same thresholds and the smallest ``TimeLimit`` of the
+    CartPole-mod (a :class:`CartPoleModEnv`, possibly wrapped, or an id or factory that makes one) gets
+    the vectorised :class:`BatchCartPoleMod` with the same thresholds; Pendulum-v1 / MountainCarContinuous-v0
+    (Gymnasium's ``PendulumEnv`` / ``Continuous_MountainCarEnv``, by id, wrapped env or factory, with
+    wrappers that change neither space) get :class:`BatchPendulum` / :class:`BatchMountainCarContinuous`
+    with the env's ``g`` / ``goal_velocity``. Each fast path takes the smallest ``TimeLimit`` of the
     wrapper chain as ``max_episode_steps``. Any other env gets a :class:`GymBatchEnv` of fresh
     instances made from ``env.spec`` (or from the id / factory). A ``BatchEnv`` is returned as is if
     its size matches.
@@ -284,9 +402,9 @@ def make_batch_env(
         finally:
             probe.close()
     if isinstance(env, gym.Env):
-        if isinstance(env.unwrapped, CartPoleModEnv):
-            limit = _time_limit(env) if time_limit else None
-            return BatchCartPoleMod.from_env(env, num_envs, seed=seed, max_episode_steps=limit)
+        fast = _fast_twin(env, num_envs, seed, time_limit)
+        if fast is not None:
+            return fast
         _check_spaces(env)
         spec = env.spec
         if spec is None:
@@ -298,11 +416,8 @@ def make_batch_env(
     if callable(env):
         probe = env()
         try:
-            if isinstance(probe.unwrapped, CartPoleModEnv):
-                return BatchCartPoleMod.from_env(
-                    probe, num_envs, seed=seed, max_episode_steps=_time_limit(probe)
-                )
+            fast = _fast_twin(probe, num_envs, seed, time_limit)
         finally:
             probe.close()
-        return GymBatchEnv(env, num_envs, seed=seed)
+        return fast if fast is not None else GymBatchEnv(env, num_envs, seed=seed)
     raise TypeError(f"make_batch_env needs a gym.Env, an env id or an env factory, got {env!r}")

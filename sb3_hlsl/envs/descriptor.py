@@ -8,6 +8,10 @@ and how far it may go (for the atlas and the hold-still band). An env declares t
 :class:`EnvDescriptor` class attribute or property named ``hlsl_descriptor``; every other env
 gets :meth:`EnvDescriptor.generic`, which claims nothing it cannot know (all dimensions seen, no
 position, no angle), so no plot or metric ever mislabels a dimension of an unknown env.
+
+Gymnasium's own envs cannot carry the attribute, so the ones HLSL has NumPy twins for get theirs
+here (:data:`PENDULUM_DESCRIPTOR`, :data:`MOUNTAIN_CAR_CONTINUOUS_DESCRIPTOR`), looked up by the
+exact unwrapped class: the Gymnasium env and its twin then report the same facts.
 """
 
 from __future__ import annotations
@@ -18,8 +22,16 @@ from typing import Any
 
 import gymnasium as gym
 from gymnasium import spaces
+from gymnasium.envs.classic_control.continuous_mountain_car import Continuous_MountainCarEnv
+from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
-__all__ = ["EnvDescriptor", "EnvFactory", "env_descriptor"]
+__all__ = [
+    "MOUNTAIN_CAR_CONTINUOUS_DESCRIPTOR",
+    "PENDULUM_DESCRIPTOR",
+    "EnvDescriptor",
+    "EnvFactory",
+    "env_descriptor",
+]
 
 #: a zero-argument callable that returns a new Gymnasium env instance
 EnvFactory = Callable[[], gym.Env]
@@ -79,11 +91,33 @@ class EnvDescriptor:
         return self
 
 
+#: Pendulum-v1, observation ``[cos th, sin th, thdot]``: the networks see all three. No position: the
+#: angle th lives only in the state (``atan2(sin, cos)`` is not an observation dimension, and
+#: ``position_dim`` must index both the observation and the state), and it wraps around, so a
+#: "travel" of th would not be a distance. No angle_dim either (the atlas reads an observation
+#: dimension, and Pendulum has no angle limit), and no velocity_dim: thdot is not the velocity of a
+#: declared position, and the cruise / hold-still metrics are defined for a travelling position.
+PENDULUM_DESCRIPTOR = EnvDescriptor(network_obs_indices=(0, 1, 2))
+
+#: MountainCarContinuous-v0, observation = state = ``[position, velocity]``: the networks see both
+#: (the goal is a position, so hiding it would make the task unsolvable); the car's x is the position
+#: whose change is a skill's travel, its velocity the velocity of that position. No pole angle.
+MOUNTAIN_CAR_CONTINUOUS_DESCRIPTOR = EnvDescriptor(network_obs_indices=(0, 1), position_dim=0, velocity_dim=1)
+
+#: descriptors of Gymnasium envs, by exact unwrapped class (a subclass may change the observation)
+_GYMNASIUM_DESCRIPTORS: dict[type, EnvDescriptor] = {
+    PendulumEnv: PENDULUM_DESCRIPTOR,
+    Continuous_MountainCarEnv: MOUNTAIN_CAR_CONTINUOUS_DESCRIPTOR,
+}
+
+
 def env_descriptor(env: Any) -> EnvDescriptor:
     """The :class:`EnvDescriptor` of ``env``: an env id, a Gymnasium env (wrapped or not) or a ``BatchEnv``.
 
     Looked up as ``hlsl_descriptor`` on the env, then on ``env.unwrapped`` (Gymnasium 1.x wrappers
-    do not forward attributes); an env that declares none gets :meth:`EnvDescriptor.generic`.
+    do not forward attributes), then among the Gymnasium envs with a known descriptor (the unwrapped
+    class, when the wrappers keep its observation space); an env that declares none gets
+    :meth:`EnvDescriptor.generic`.
     """
     if isinstance(env, str):
         probe = gym.make(env)
@@ -105,4 +139,8 @@ def env_descriptor(env: Any) -> EnvDescriptor:
                 f"got {type(declared).__name__}"
             )
         return declared.check(obs_dim)
+    base = getattr(env, "unwrapped", None)
+    known = _GYMNASIUM_DESCRIPTORS.get(type(base))
+    if known is not None and getattr(base, "observation_space", None) == obs_space:
+        return known.check(obs_dim)
     return EnvDescriptor.generic(obs_dim)

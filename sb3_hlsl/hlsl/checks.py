@@ -38,8 +38,9 @@ def check_spaces(observation_space: spaces.Space, action_space: spaces.Space) ->
         if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
             raise ValueError(
                 f"HLSL needs a bounded action box, got {action_space} (infinite bounds): {supported}. The "
-                "Gaussian skills' means live inside the box, so it must be finite: wrap the env with "
-                "gymnasium.wrappers.ClipAction or RescaleAction(env, -1, 1)."
+                "Gaussian skills' means live inside the box, so it must be finite: declare the bounds the env really "
+                "has with gymnasium.wrappers.TransformAction(env, lambda a: a, Box(low, high)) (ClipAction keeps "
+                "the infinite box it wraps, and RescaleAction refuses one)."
             )
         return _check_observations(observation_space, supported)
     if not isinstance(action_space, spaces.Discrete):

@@ -44,8 +44,8 @@ class ActionSpec:
             raise ValueError(f"a box of {self.n} dimensions needs {self.n} bounds each, got {len(low)} and {len(high)}")
         if not all(math.isfinite(v) for v in (*low, *high)):
             raise ValueError(
-                f"the action box must have finite bounds, got low={low}, high={high}: wrap the env with "
-                "gymnasium.wrappers.ClipAction or RescaleAction to give it a bounded box"
+                f"the action box must have finite bounds, got low={low}, high={high}: declare the env's real "
+                "bounds with gymnasium.wrappers.TransformAction(env, lambda a: a, Box(low, high))"
             )
         if not all(h > lo for lo, h in zip(low, high)):
             raise ValueError(f"the action box must have high > low in every dimension, got low={low}, high={high}")

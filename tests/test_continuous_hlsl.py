@@ -1,0 +1,67 @@
+"""HLSL end to end on Box-action envs: train, act in the box, save and load, chain skills through the wrapper."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import policy_weights, tiny_model
+
+from sb3_hlsl import HLSL, SkillWrapper
+
+
+@pytest.fixture(scope="module")
+def pendulum_model() -> HLSL:
+    return tiny_model("Pendulum-v1").learn()
+
+
+def test_hlsl_trains_every_level_on_pendulum(pendulum_model: HLSL) -> None:
+    model = pendulum_model
+    assert model.hierarchy.continuous and model.trainer.done and model.num_timesteps > 0
+    assert all(torch.isfinite(p).all() for p in model.policy.parameters())
+    std = model.hierarchy.primitive_log_std().exp()
+    assert (std >= 0.05).all() and (std <= 1.0).all()
+
+
+def test_predict_acts_inside_the_box_and_the_mean_is_deterministic(pendulum_model: HLSL) -> None:
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=0)
+    for level in (1, 2, 3):
+        action, _ = pendulum_model.predict(obs, level=level, skill=[0.5, -0.5])
+        again, _ = pendulum_model.predict(obs, level=level, skill=[0.5, -0.5])
+        assert action.shape == (1,) and action.dtype == np.float32 and env.action_space.contains(action)
+        np.testing.assert_array_equal(action, again)
+    batch = np.stack([obs, obs, obs])
+    actions, _ = pendulum_model.predict(batch, deterministic=False)
+    assert actions.shape == (3, 1) and (np.abs(actions) <= 2.0).all()
+
+
+def test_a_saved_pendulum_model_acts_the_same_after_loading(pendulum_model: HLSL, tmp_path) -> None:
+    pendulum_model.save(tmp_path / "pendulum.zip")
+    loaded = HLSL.load(tmp_path / "pendulum.zip")
+    assert loaded.hierarchy.continuous and loaded.action_space == pendulum_model.action_space
+    a, b = policy_weights(loaded), policy_weights(pendulum_model)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    obs = np.array([1.0, 0.0, 0.5], dtype=np.float32)
+    expected = pendulum_model.predict(obs, skill=[1.0, 0.0])[0]
+    np.testing.assert_array_equal(loaded.predict(obs, skill=[1.0, 0.0])[0], expected)
+
+
+def test_the_skill_wrapper_chains_box_skills_on_pendulum(pendulum_model: HLSL) -> None:
+    env = SkillWrapper(gym.make("Pendulum-v1"), pendulum_model, level=2)
+    obs, _ = env.reset(seed=0)
+    assert env.action_space.shape == (2,)
+    total_steps = 0
+    for _ in range(3):
+        obs, reward, _, _, info = env.step(env.action_space.sample())
+        total_steps += info["skill_steps"]
+        assert np.isfinite(reward) and obs.shape == (3,)
+    assert total_steps == 3 * 49
+
+
+def test_hlsl_trains_on_mountain_car_continuous() -> None:
+    model = tiny_model("MountainCarContinuous-v0").learn()
+    assert model.hierarchy.continuous and model.trainer.done
+    action, _ = model.predict(np.array([-0.5, 0.0], dtype=np.float32), level=3)
+    assert action.shape == (1,) and -1.0 <= float(action[0]) <= 1.0
