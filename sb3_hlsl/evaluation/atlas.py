@@ -276,7 +276,7 @@ def skill_atlas_image(data: AtlasData, title: str = "") -> np.ndarray:
 def _batch_env(env: BatchEnv | gym.Env | str, n: int, seed: int) -> tuple[BatchEnv, bool]:
     if isinstance(env, BatchEnv) and not isinstance(env, gym.Env | str):
         return env, False
-    return make_batch_env(env, n, seed), True
+    return make_batch_env(env, n, seed, time_limit=False), True  # a skill's own horizon, as in training
 
 
 def atlas_rollouts(

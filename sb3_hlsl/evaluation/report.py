@@ -131,7 +131,8 @@ def evaluate_level(
     """
     hierarchy.config.check_level(level)
     skills = latent_grid(grid_points, hierarchy.latent_dim)
-    batch_env = make_batch_env(env_id, skills.shape[0], seed)
+    # No episode cap, as in training: a skill is judged over its own horizon (Pendulum's 200-step cap < 490).
+    batch_env = make_batch_env(env_id, skills.shape[0], seed, time_limit=False)
     try:
         batch, _ = rollout(hierarchy, level, torch.from_numpy(skills), batch_env)
         metrics = skill_metrics(hierarchy, level, batch_env, skills, rollout_batch=batch, descriptor=descriptor)

@@ -165,7 +165,7 @@ def skill_metrics(
     if isinstance(env, BatchEnv) and not isinstance(env, gym.Env | str):
         owned, batch_env = False, env
     else:
-        owned, batch_env = True, make_batch_env(env, skills.shape[0], seed)
+        owned, batch_env = True, make_batch_env(env, skills.shape[0], seed, time_limit=False)
     if batch_env.num_envs != skills.shape[0]:
         raise ValueError(f"the batch env has {batch_env.num_envs} copies but the grid {skills.shape[0]} skills")
     try:
