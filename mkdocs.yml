@@ -7,6 +7,7 @@ nav:
   - Getting started: getting-started.md
   - Algorithm: algorithm.md
   - API: api.md
+  - Your own env: envs.md
   - Scaling out (several seeds, Ray): scaling-out.md
   - Deviations from the reference: deviations.md
   - Downstream (agents, planner): downstream.md

@@ -82,6 +82,7 @@ class PhaseTimer(BaseCallback):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--env", default="CartPole-mod", help="env id (default CartPole-mod)")
     parser.add_argument("--schedule", choices=["default", "quick"], default="default")
     parser.add_argument("--lstm", choices=lstm.LSTM_BACKENDS, default="cpp", help="LSTM backend (default cpp)")
     parser.add_argument("--json", type=str, default=None, help="write the rows and totals to this file")
@@ -93,10 +94,10 @@ def main() -> None:
         built = lstm.cpp_extension() is not None
         print(f"C++ LSTM extension {'ready' if built else 'NOT available (Python loops)'} in "
               f"{time.perf_counter() - t0:.1f} s (a first build on a machine takes about 40 s; then cached)")
-    model = HLSL("CartPole-mod", schedule=args.schedule, seed=args.seed)
+    model = HLSL(args.env, schedule=args.schedule, seed=args.seed)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
           f"HLSL n_threads {model.n_threads} (torch default {torch.get_num_threads()}), LSTM backend {args.lstm}, "
-          f"torch.compile: no, seed {args.seed}, schedule {args.schedule}", flush=True)
+          f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}", flush=True)
     timer = PhaseTimer()
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(callback=timer)
@@ -117,7 +118,8 @@ def main() -> None:
     metrics = {}
     grid = latent_grid(DEFAULT_GRID_POINTS, model.hierarchy.latent_dim)
     for level in range(1, model.n_levels + 1):
-        m = skill_metrics(model.hierarchy, level, make_batch_env("CartPole-mod", len(grid), seed=12345), grid)
+        env = make_batch_env(args.env, len(grid), seed=12345, time_limit=False)
+        m = skill_metrics(model.hierarchy, level, env, grid)
         metrics[level] = m.to_dict()
         print(f"  metrics level {level}: success {m.success_rate:6.1%} of {m.horizon} steps, median length "
               f"{m.median_length:5.1f}, travel range {m.travel_range:7.2f} m, std {m.travel_std:6.2f} m")
@@ -125,7 +127,8 @@ def main() -> None:
         model.save(args.save)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"seed": args.seed, "lstm": args.lstm, "torch": torch.__version__, "threads": model.n_threads,
+            json.dump({"env": args.env, "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
+                       "threads": model.n_threads,
                        "total_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "env_steps": model.num_timesteps,
                        "gradient_steps": model.trainer.gradient_steps, "phases": timer.rows,
                        "per_level": {str(k): dict(v) for k, v in per_level.items()}, "metrics": metrics}, f, indent=1)
