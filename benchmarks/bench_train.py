@@ -121,8 +121,10 @@ def main() -> None:
         env = make_batch_env(args.env, len(grid), seed=12345, time_limit=False)
         m = skill_metrics(model.hierarchy, level, env, grid)
         metrics[level] = m.to_dict()
+        travel = ("no position declared" if m.travel_range is None
+                  else f"travel range {m.travel_range:7.2f} m, std {m.travel_std:6.2f} m")
         print(f"  metrics level {level}: success {m.success_rate:6.1%} of {m.horizon} steps, median length "
-              f"{m.median_length:5.1f}, travel range {m.travel_range:7.2f} m, std {m.travel_std:6.2f} m")
+              f"{m.median_length:5.1f}, {travel}")
     if args.save:
         model.save(args.save)
     if args.json:
