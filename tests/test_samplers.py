@@ -29,6 +29,7 @@ from sb3_hlsl.sampling.primitive import (
     nonbootstrap_pairs,
 )
 from sb3_hlsl.sampling.repulsion import REPULSION_RANKS, confidence_band_mask
+from sb3_hlsl.sampling.rollout import rollout, warm_up_in_place
 from sb3_hlsl.sampling.selection import latent_grid
 from sb3_hlsl.training.settings import TrainSettings
 
@@ -439,6 +440,57 @@ def test_sample_level_sets_layout_codes_and_starts(models, grid, monkeypatch, le
         np.testing.assert_array_equal(replaced[argmax_rows], decisions[argmax_rows])
     share = replaced[rep_rows].sum() / decisions[rep_rows].sum()
     assert 0.3 < share < 0.7  # repulsion_prob 0.5 per sub-skill choice
+
+
+class StatelessCartPole(BatchCartPoleMod):
+    """CartPole-mod's twin declaring no state access, as an env without get/set_state (envpool) does."""
+
+    supports_state = False
+
+    def set_state(self, states, mask=None):
+        raise NotImplementedError("this env cannot set its state")
+
+
+def test_warm_ups_in_place_leave_the_copies_where_the_next_rollout_starts(models):
+    new, old = models
+    env = StatelessCartPole(6, seed=0)
+    env.reset()
+    rows = np.array([True, True, True, False, False, False])
+    usable, steps = warm_up_in_place(old, 2, torch.zeros(6, 2), env, rows, n_top_steps=1)
+    assert steps == 7 * 3 and usable.tolist() == rows.tolist()  # a fresh model survives one 7-step period
+    where = env.get_state()  # the twin itself can tell; the samplers never ask it
+    batch, _ = rollout(new, 2, torch.zeros(6, 2), env, continue_mask=usable)
+    first = batch.observations[:, 0].double().numpy()
+    np.testing.assert_array_equal(first[usable], where[usable].astype(np.float32))
+    assert np.abs(where[usable][:, :2]).max(axis=1).min() > RESET_BOUND  # they did move
+    assert np.abs(first[~usable]).max() <= RESET_BOUND  # the others from reset
+    assert batch.final_states is None  # an env without state access reports none
+    with pytest.raises(ValueError, match="not both"):
+        rollout(new, 2, torch.zeros(6, 2), env, start_states=where, continue_mask=usable)
+
+
+def test_level_sets_warm_up_in_place_on_an_env_without_state_access(models, grid):
+    """Same start distribution without writing a state: warm rows continue, fallen and reset rows reset."""
+    new, old = models
+    skills = grid.repeat(2, 1)  # 32 rows per set
+    variants = [FROM_RESET, StartVariant(2, 1), StartVariant(2, None, share=0.5)]
+    made = []
+
+    def factory(n):
+        made.append(StatelessCartPole(n, seed=len(made)))
+        return made[-1]
+
+    ctx = context(new, factory, np.random.default_rng(5), grid=grid, old=old, state_access=False)
+    batch, steps = sample_level_sets(ctx, 2, skills, variants, 1, repulsion_replace_prob=0.5)
+    assert len(made) == 1 and len(batch) == 3 * 2 * 32  # one env batch: warm-ups ran in its copies
+    first = batch.observations[:, 0].double().numpy()
+    moved = np.abs(first[:, :2]).max(axis=1) > RESET_BOUND
+    per = 2 * 32
+    assert not moved[:per].any()  # the reset variant
+    assert moved[per:2 * per].mean() >= 0.9  # one 7-step period: every warm-up survives
+    # the full-horizon partial share: about half the rows warmed up, and a fresh model's long warm-ups fall
+    assert moved[2 * per:].sum() <= 0.75 * per
+    assert steps > batch.n_steps + 7 * per
 
 
 def test_partial_share_warms_up_only_a_subset(models, grid, monkeypatch):

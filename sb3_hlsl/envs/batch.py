@@ -3,7 +3,9 @@
 HLSL's samplers only talk to :class:`~sb3_hlsl.envs.base.BatchEnv`. CartPole-mod, Pendulum-v1 and
 MountainCarContinuous-v0 have vectorised NumPy implementations
 (:class:`~sb3_hlsl.envs.cartpole_mod.BatchCartPoleMod`, :class:`~sb3_hlsl.envs.pendulum_batch.BatchPendulum`,
-:class:`~sb3_hlsl.envs.mountain_car_batch.BatchMountainCarContinuous`); every other env with a
+:class:`~sb3_hlsl.envs.mountain_car_batch.BatchMountainCarContinuous`); Gymnasium's v5 MuJoCo
+locomotion envs step on envpool's C++ engine when the ``mujoco`` extra is installed
+(:class:`~sb3_hlsl.envs.envpool_batch.EnvpoolBatchEnv`); every other env with a
 ``Discrete`` or finite 1-D ``Box`` action space and a 1-D ``Box`` observation space is served by
 :class:`GymBatchEnv`, which holds B ordinary env instances and steps them in a Python loop (slow,
 but it works for any env). :func:`make_batch_env` chooses between them.
@@ -25,6 +27,7 @@ from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv
 from sb3_hlsl.envs.continuous_batch import check_box_actions
 from sb3_hlsl.envs.descriptor import EnvDescriptor, EnvFactory, env_descriptor
+from sb3_hlsl.envs.envpool_batch import EnvpoolBatchEnv, envpool_kwargs
 from sb3_hlsl.envs.mountain_car_batch import BatchMountainCarContinuous
 from sb3_hlsl.envs.pendulum_batch import BatchPendulum
 
@@ -210,6 +213,15 @@ class GymBatchEnv:
             )
 
     # ------------------------------------------------------------------ state access
+    @property
+    def supports_state(self) -> bool:
+        """Whether :meth:`get_state` / :meth:`set_state` work for this env (see the class docstring)."""
+        try:
+            self._state_accessors(self.envs[0])
+        except NotImplementedError:
+            return False
+        return True
+
     def _state_accessors(self, env: gym.Env) -> tuple[Callable[[], np.ndarray], Callable[[np.ndarray], Any]]:
         base = env.unwrapped
         getter, setter = getattr(base, "get_state", None), getattr(base, "set_state", None)
@@ -230,6 +242,8 @@ class GymBatchEnv:
             return get, put
         if isinstance(base, (PendulumEnv, Continuous_MountainCarEnv)) and type(base) in _TWINS:
             return _classic_state_accessors(base)
+        if callable(getattr(base, "set_state", None)) and hasattr(base, "data") and hasattr(base, "_get_obs"):
+            return _mujoco_state_accessors(base)
         raise NotImplementedError(
             f"{type(base).__name__} cannot save/restore its state: HLSL's get_state/set_state need the "
             "unwrapped env to define get_state() -> np.ndarray (float vector) and set_state(state) -> "
@@ -341,6 +355,24 @@ def _classic_state_accessors(
     return get, put
 
 
+def _mujoco_state_accessors(base: Any) -> tuple[Callable[[], np.ndarray], Callable[[np.ndarray], Any]]:
+    """``[qpos, qvel]`` get/put for Gymnasium's MuJoCo envs (``MujocoEnv.set_state(qpos, qvel)``).
+
+    (qpos, qvel) determine the future of the locomotion envs HLSL is used on (no activations,
+    no warm-started contacts there); the observation is the env's own ``_get_obs()``.
+    """
+    nq = int(base.model.nq)
+
+    def get() -> np.ndarray:
+        return np.concatenate([base.data.qpos, base.data.qvel]).astype(np.float64)
+
+    def put(state: np.ndarray) -> np.ndarray:
+        base.set_state(state[:nq], state[nq:])
+        return base._get_obs()
+
+    return get, put
+
+
 #: Gymnasium envs with a NumPy twin, by exact unwrapped class
 _TWINS: dict[type, type[BatchPendulum] | type[BatchMountainCarContinuous]] = {
     PendulumEnv: BatchPendulum,
@@ -360,6 +392,12 @@ def _fast_twin(env: gym.Env, num_envs: int, seed: int | None, time_limit: bool) 
     limit = _time_limit(env) if time_limit else None
     if isinstance(base, CartPoleModEnv):
         return BatchCartPoleMod.from_env(env, num_envs, seed=seed, max_episode_steps=limit)
+    pool_kwargs = envpool_kwargs(env)
+    if pool_kwargs is not None:
+        assert env.spec is not None
+        return EnvpoolBatchEnv(
+            env.spec.id, num_envs, seed, max_episode_steps=limit, descriptor=env_descriptor(env), **pool_kwargs
+        )
     twin = _TWINS.get(type(base))
     if twin is None:
         return None
@@ -386,7 +424,9 @@ def make_batch_env(
     the vectorised :class:`BatchCartPoleMod` with the same thresholds; Pendulum-v1 / MountainCarContinuous-v0
     (Gymnasium's ``PendulumEnv`` / ``Continuous_MountainCarEnv``, by id, wrapped env or factory, with
     wrappers that change neither space) get :class:`BatchPendulum` / :class:`BatchMountainCarContinuous`
-    with the env's ``g`` / ``goal_velocity``. Each fast path takes the smallest ``TimeLimit`` of the
+    with the env's ``g`` / ``goal_velocity``; Hopper / Walker2d / HalfCheetah / Ant / Swimmer-v5 get
+    :class:`~sb3_hlsl.envs.envpool_batch.EnvpoolBatchEnv` when envpool is installed and reproduces
+    the env's keywords (no state access there). Each fast path takes the smallest ``TimeLimit`` of the
     wrapper chain as ``max_episode_steps``. Any other env gets a :class:`GymBatchEnv` of fresh
     instances made from ``env.spec`` (or from the id / factory). A ``BatchEnv`` is returned as is if
     its size matches.

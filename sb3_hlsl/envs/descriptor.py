@@ -11,7 +11,9 @@ position, no angle), so no plot or metric ever mislabels a dimension of an unkno
 
 Gymnasium's own envs cannot carry the attribute, so the ones HLSL has NumPy twins for get theirs
 here (:data:`PENDULUM_DESCRIPTOR`, :data:`MOUNTAIN_CAR_CONTINUOUS_DESCRIPTOR`), looked up by the
-exact unwrapped class: the Gymnasium env and its twin then report the same facts.
+exact unwrapped class: the Gymnasium env and its twin then report the same facts. Gymnasium's
+MuJoCo locomotion envs get theirs from :func:`mujoco_descriptor`, by class name (importing their
+classes would need MuJoCo installed).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ __all__ = [
     "EnvDescriptor",
     "EnvFactory",
     "env_descriptor",
+    "mujoco_descriptor",
 ]
 
 #: a zero-argument callable that returns a new Gymnasium env instance
@@ -49,7 +52,11 @@ class EnvDescriptor:
         or None when there is no limit.
     :param velocity_dim: observation dimension of the velocity of ``position_dim`` (the repertoire
         metrics' hold-still and cruise shares are measured on it), or None when the env declares
-        none. Last, and optional, so that every positional constructor call stays valid.
+        none. Optional, so that every positional constructor call stays valid.
+    :param coverage_dims: the observation dimensions of the body's position in the plane it moves
+        on (MuJoCo's torso x, or x-y), on which METRA's state coverage counts 1 x 1 cells
+        (:func:`~sb3_hlsl.evaluation.coverage.state_coverage`); None: ``(position_dim,)`` when
+        there is a position, else no coverage.
     """
 
     network_obs_indices: tuple[int, ...]
@@ -57,6 +64,7 @@ class EnvDescriptor:
     angle_dim: int | None = None
     angle_limit: float | None = None
     velocity_dim: int | None = None
+    coverage_dims: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         indices = tuple(int(i) for i in self.network_obs_indices)
@@ -66,6 +74,13 @@ class EnvDescriptor:
                 f"got {self.network_obs_indices!r}"
             )
         object.__setattr__(self, "network_obs_indices", indices)
+        if self.coverage_dims is not None:
+            dims = tuple(int(i) for i in self.coverage_dims)
+            if not 1 <= len(dims) <= 2 or any(i < 0 for i in dims) or len(set(dims)) != len(dims):
+                raise ValueError(
+                    f"coverage_dims must be one or two distinct observation indices, got {self.coverage_dims!r}"
+                )
+            object.__setattr__(self, "coverage_dims", dims)
         for name in ("position_dim", "angle_dim", "velocity_dim"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 0):
@@ -78,10 +93,18 @@ class EnvDescriptor:
         """The safe default for an env that declares nothing: every dimension seen, nothing else claimed."""
         return cls(network_obs_indices=tuple(range(int(obs_dim))))
 
+    @property
+    def behaviour_dims(self) -> tuple[int, ...]:
+        """The dimensions state coverage counts cells on: ``coverage_dims``, else ``(position_dim,)``, else ()."""
+        if self.coverage_dims is not None:
+            return self.coverage_dims
+        return () if self.position_dim is None else (self.position_dim,)
+
     def check(self, obs_dim: int) -> EnvDescriptor:
         """Raise a clear error when an index does not exist in a ``obs_dim``-dimensional observation."""
         named = {"network_obs_indices": max(self.network_obs_indices), "position_dim": self.position_dim,
-                 "angle_dim": self.angle_dim, "velocity_dim": self.velocity_dim}
+                 "angle_dim": self.angle_dim, "velocity_dim": self.velocity_dim,
+                 "coverage_dims": max(self.coverage_dims) if self.coverage_dims else None}
         for name, index in named.items():
             if index is not None and index >= obs_dim:
                 raise ValueError(
@@ -109,6 +132,37 @@ _GYMNASIUM_DESCRIPTORS: dict[type, EnvDescriptor] = {
     PendulumEnv: PENDULUM_DESCRIPTOR,
     Continuous_MountainCarEnv: MOUNTAIN_CAR_CONTINUOUS_DESCRIPTOR,
 }
+
+
+#: Gymnasium's MuJoCo locomotion envs by class name: (hidden planar position dims, index of qpos's size)
+_MUJOCO_LOCOMOTION: dict[str, int] = {
+    "HopperEnv": 1, "Walker2dEnv": 1, "HalfCheetahEnv": 1, "AntEnv": 2, "SwimmerEnv": 2,
+}
+
+
+def mujoco_descriptor(base: Any) -> EnvDescriptor | None:
+    """The descriptor of a Gymnasium v5 MuJoCo locomotion env (unwrapped), or None for other envs.
+
+    Made with ``exclude_current_positions_from_observation=False``, the observation starts with
+    the torso's x (Ant and Swimmer: x, y), then the rest of ``qpos``, then ``qvel``. As with
+    CartPole's x in the paper, the networks do not see the planar position (a skill should not key
+    on where the body is), while the metrics read it: travel and coverage on x (x-y), steadiness on
+    x's velocity ``qvel[0]``. Made the default way (position excluded) the env has no position to
+    read, and the descriptor says only what the networks see: everything.
+    """
+    n_planar = _MUJOCO_LOCOMOTION.get(type(base).__name__)
+    if n_planar is None or not type(base).__module__.startswith("gymnasium.envs.mujoco"):
+        return None
+    obs_dim = int(base.observation_space.shape[0])
+    if getattr(base, "_exclude_current_positions_from_observation", True):
+        return EnvDescriptor.generic(obs_dim)
+    nq = int(base.model.nq)
+    return EnvDescriptor(
+        network_obs_indices=tuple(range(n_planar, obs_dim)),
+        position_dim=0,
+        velocity_dim=nq,
+        coverage_dims=tuple(range(n_planar)),
+    ).check(obs_dim)
 
 
 def env_descriptor(env: Any) -> EnvDescriptor:
@@ -141,6 +195,8 @@ def env_descriptor(env: Any) -> EnvDescriptor:
         return declared.check(obs_dim)
     base = getattr(env, "unwrapped", None)
     known = _GYMNASIUM_DESCRIPTORS.get(type(base))
+    if known is None and getattr(base, "observation_space", None) == obs_space:
+        known = mujoco_descriptor(base)
     if known is not None and getattr(base, "observation_space", None) == obs_space:
         return known.check(obs_dim)
     return EnvDescriptor.generic(obs_dim)

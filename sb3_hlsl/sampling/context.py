@@ -30,6 +30,8 @@ class SamplingContext:
     :param old: the frozen copy that runs warm-ups and bootstrap rollouts (None: none needed).
     :param code_pool_size: draw those grid skills from the first ``code_pool_size`` grid points
         (the reference's bug d); None: the full grid.
+    :param state_access: whether the env batches can report and set their state; False (envpool):
+        warm-ups run in place (:func:`~sb3_hlsl.sampling.rollout.warm_up_in_place`).
     """
 
     hierarchy: SkillHierarchy
@@ -39,6 +41,7 @@ class SamplingContext:
     grid: Tensor | None = None
     old: SkillHierarchy | None = None
     code_pool_size: int | None = None
+    state_access: bool = True
 
     def grid_codes(self, n: int) -> Tensor:
         """``n`` codes drawn uniformly from the grid (or its first ``code_pool_size`` points): (n, latent)."""

@@ -16,7 +16,7 @@ from torch import Tensor
 
 from sb3_hlsl.sampling.context import SamplingContext
 from sb3_hlsl.sampling.data import TrajectoryBatch
-from sb3_hlsl.sampling.rollout import rollout, warm_up_states
+from sb3_hlsl.sampling.rollout import rollout, warm_up_in_place, warm_up_states
 
 
 @dataclass(frozen=True)
@@ -141,9 +141,12 @@ def sample_level_sets(
     states: np.ndarray | None = None
     usable = np.zeros(total, dtype=bool)  # rows that start from a warm-up's end (the rest are reset)
     env_steps = 0
-    if any(v.warm_level is not None for v in variants):
-        if ctx.grid is None:
-            raise ValueError("warm-up start variants need the latent grid to draw their old-model skills from")
+    warm = any(v.warm_level is not None for v in variants)
+    if warm and ctx.grid is None:
+        raise ValueError("warm-up start variants need the latent grid to draw their old-model skills from")
+    if warm and not ctx.state_access:
+        return _sample_warm_in_place(ctx, level, z, prob, source, variants, per_variant * n)
+    if warm:
         chunks: list[np.ndarray | None] = []
         for k, variant in enumerate(variants):
             rows = slice(k * per_variant * n, (k + 1) * per_variant * n)
@@ -166,6 +169,53 @@ def sample_level_sets(
         start_states=states,
         start_mask=None if states is None else usable,
         generator=ctx.generator,
+    )
+    batch.source = source
+    return batch, env_steps + batch.n_steps
+
+
+def _sample_warm_in_place(
+    ctx: SamplingContext,
+    level: int,
+    z: Tensor,
+    prob: Tensor,
+    source: Tensor,
+    variants: Sequence[StartVariant],
+    rows_per_variant: int,
+) -> tuple[TrajectoryBatch, int]:
+    """:func:`sample_level_sets` on an env without state access: warm-ups run in the sampling env itself.
+
+    Each warm variant's old-model skills run on its own rows of the one env batch (the others
+    wait), then the sampled skills continue those copies where the warm-ups left them; rows whose
+    warm-up fell, rows outside a partial share and reset variants start from reset. The same
+    start distribution as the state-setting path, without writing a state.
+    """
+    assert ctx.old is not None or all(v.warm_level is None for v in variants)
+    total = z.shape[0]
+    env = ctx.env_factory(total)
+    usable = np.zeros(total, dtype=bool)
+    env_steps = 0
+    for k, variant in enumerate(variants):
+        if variant.warm_level is None:
+            continue
+        if ctx.old is None:
+            raise ValueError(f"start variant {variant.name} needs an old model")
+        codes = torch.zeros(total, z.shape[1])
+        rows = np.zeros(total, dtype=bool)
+        block = slice(k * rows_per_variant, (k + 1) * rows_per_variant)
+        codes[block] = ctx.grid_codes(rows_per_variant)
+        chosen = np.ones(rows_per_variant, dtype=bool)
+        if variant.share < 1.0:
+            chosen = ctx.rng.random(rows_per_variant) < variant.share
+        rows[block] = chosen
+        if not rows.any():
+            continue
+        ok, steps = warm_up_in_place(ctx.old, variant.warm_level, codes, env, rows, variant.warm_top_steps,
+                                     ctx.generator)
+        usable |= ok
+        env_steps += steps
+    batch, _ = rollout(
+        ctx.hierarchy, level, z, env, replace_prob=prob, continue_mask=usable, generator=ctx.generator
     )
     batch.source = source
     return batch, env_steps + batch.n_steps

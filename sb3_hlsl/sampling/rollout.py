@@ -50,6 +50,7 @@ def rollout(
     replace_prob: Tensor | float | None = None,
     start_states: np.ndarray | None = None,
     start_mask: np.ndarray | None = None,
+    continue_mask: np.ndarray | None = None,
     mode: RolloutMode = "stop",
     deterministic: bool = True,
     generator: torch.Generator | None = None,
@@ -65,6 +66,9 @@ def rollout(
         a N(0, I) draw (0 argmax, 0.5 repulsion, 1 random sub-skills). Ignored at level 1.
     :param start_states: (B, S) env states to start from (e.g. where another rollout ended);
         rows outside ``start_mask`` are reset instead. None: every copy is reset.
+    :param continue_mask: (B,) bool, instead of ``start_states``: these copies go on from where the
+        env left them (the end of an earlier rollout on the same env), the others are reset. This
+        needs no state access, so it works on envs that cannot set their state (envpool).
     :param mode: "stop": a copy stops at termination (the rest is padding); "reset": it is reset
         and continues (the trajectory then spans episodes; lengths are all T).
     :param deterministic: argmax actions (ties -> the lowest action) or sampled ones.
@@ -86,7 +90,12 @@ def rollout(
         replace_prob = torch.full((b,), float(replace_prob))
     stack = SkillStack(hierarchy, level, skills[:, 0] if step_codes else skills, replace_prob, generator)
 
-    if start_states is None:
+    if continue_mask is not None:
+        if start_states is not None:
+            raise ValueError("give start_states or continue_mask, not both")
+        fresh = ~np.asarray(continue_mask, dtype=bool)
+        obs_np = env.reset(fresh) if fresh.any() else env.observe()
+    elif start_states is None:
         obs_np = env.reset()
     else:
         obs_np = env.set_state(start_states, start_mask)
@@ -155,11 +164,46 @@ def rollout(
 
 
 def _final_states(env: BatchEnv) -> np.ndarray | None:
-    """Where every copy ended, or None for envs that cannot report their state (no warm-ups then)."""
+    """Where every copy ended, or None for envs that cannot report their state (warm-ups run in place then)."""
+    if not has_state_access(env):
+        return None
     try:
         return env.get_state()
     except NotImplementedError:
         return None
+
+
+def has_state_access(env: BatchEnv) -> bool:
+    """Whether ``env`` can report and set its state (``supports_state``; True unless it says otherwise)."""
+    return bool(getattr(env, "supports_state", True))
+
+
+@torch.no_grad()
+def warm_up_in_place(
+    hierarchy: SkillHierarchy,
+    level: int,
+    skills: Tensor,
+    env: BatchEnv,
+    rows: np.ndarray,
+    n_top_steps: int | None = None,
+    generator: torch.Generator | None = None,
+) -> tuple[np.ndarray, int]:
+    """Run the warm-up skills on the copies ``rows`` of ``env`` itself and leave them where they end.
+
+    The state-free twin of :func:`warm_up_states`: the next rollout on the same env continues
+    these copies (``continue_mask``) instead of writing their states back. Only ``rows`` are reset
+    and stepped; the other copies are untouched, so several warm-ups can share one env.
+
+    :param skills: (B, latent) codes for all B copies (rows outside ``rows`` are ignored).
+    :param rows: (B,) bool, the copies to warm up.
+    :returns: ``(usable (B,) bool, env_steps)``: usable where the warm-up ran and did not terminate.
+    """
+    rows = np.asarray(rows, dtype=bool)
+    batch, _ = rollout(
+        hierarchy, level, skills, env, n_top_steps=n_top_steps, continue_mask=~rows, active=rows, generator=generator
+    )
+    assert batch.terminated is not None
+    return rows & ~batch.terminated.numpy(), batch.n_steps
 
 
 @torch.no_grad()

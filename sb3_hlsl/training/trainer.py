@@ -42,7 +42,7 @@ from sb3_hlsl.sampling.primitive import (
     nonbootstrap_pairs,
     random_action_pairs,
 )
-from sb3_hlsl.sampling.rollout import rollout
+from sb3_hlsl.sampling.rollout import has_state_access, rollout
 from sb3_hlsl.sampling.selection import latent_grid, residual_resample, selection_log_weights
 from sb3_hlsl.training.beta import BetaMode, as_beta_mode
 from sb3_hlsl.training.diagnostics import grid_posteriors, skill_metrics
@@ -93,6 +93,7 @@ class HLSLTrainer:
         self._cycle_of_model: int | None = None
         self._reset_batch: TrajectoryBatch | None = None  # from-reset grid rollouts of the current model
         self._envs: dict[int, BatchEnv] = {}
+        self._has_state_access: bool | None = None
         self._hooks = TrainerHooks()
         self.extensions = extensions_from_config(extensions)
         for extension in self.extensions:
@@ -122,6 +123,7 @@ class HLSLTrainer:
         for batch_env in self._envs.values():
             batch_env.close()
         self._envs.clear()
+        self._has_state_access = None
         for extension in self.extensions:
             extension.on_env_change()
         self.env_template = env
@@ -319,7 +321,16 @@ class HLSLTrainer:
         return SamplingContext(
             hierarchy=self.hierarchy, env_factory=self._env, rng=self.rng, generator=self.generator,
             grid=self.grid, old=old, code_pool_size=None if self.settings.fix_full_grid_draws else code_pool,
+            state_access=self._state_access(),
         )
+
+    def _state_access(self) -> bool:
+        """Whether this env's batches can set their state (asked once, of a one-copy batch)."""
+        if self._has_state_access is None:
+            probe = make_batch_env(self.env_template_or_raise(), 1, time_limit=False)
+            self._has_state_access = has_state_access(probe)
+            probe.close()
+        return self._has_state_access
 
     def _own_start(self, level: int) -> StartVariant:
         """Start variant of an unbootstrapped level phase: reset, unless an extension says otherwise."""

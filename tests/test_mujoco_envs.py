@@ -1,0 +1,129 @@
+"""MuJoCo on envpool: EnvpoolBatchEnv against Gymnasium's own v5 envs, the routing, the descriptor, and
+HLSL training on an env that cannot set its state (warm-ups in place).
+
+Skipped, with the reason, when the ``mujoco`` extra (mujoco + envpool) is not installed.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("mujoco", reason="MuJoCo tests need the mujoco extra: pip install -e '.[mujoco]'")
+pytest.importorskip("envpool", reason="envpool tests need the mujoco extra: pip install -e '.[mujoco]'")
+
+from conftest import tiny_model  # noqa: E402
+
+from sb3_hlsl.envs import GymBatchEnv, env_descriptor, make_batch_env  # noqa: E402
+from sb3_hlsl.envs.envpool_batch import EnvpoolBatchEnv, envpool_kwargs  # noqa: E402
+from sb3_hlsl.extensions import WarmStart  # noqa: E402
+from sb3_hlsl.sampling.rollout import has_state_access  # noqa: E402
+
+
+def _with_x(env_id: str, **kwargs) -> gym.Env:
+    return gym.make(env_id, exclude_current_positions_from_observation=False, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "steps", "scale", "tol"),
+    [("Hopper-v5", 40, 1.0, 1e-5), ("Walker2d-v5", 40, 1.0, 1e-5), ("HalfCheetah-v5", 100, 0.3, 1e-6),
+     ("Swimmer-v5", 100, 1.0, 1e-6), ("Ant-v5", 3, 1.0, 1e-5)],
+)
+def test_envpool_steps_like_gymnasiums_own_env(env_id: str, steps: int, scale: float, tol: float) -> None:
+    """Copy 0 and a Gymnasium env started from its (float32) reset state see the same observations and end.
+
+    The tolerance covers the float32 rounding of the start state, which chaotic contact dynamics
+    amplify (Ant after a few steps, HalfCheetah under full-range actions): the engine is the same.
+    """
+    batch = make_batch_env(_with_x(env_id), 3, seed=1)
+    assert isinstance(batch, EnvpoolBatchEnv)
+    ref = _with_x(env_id)
+    ref.reset(seed=0)
+    base = ref.unwrapped
+    nq, nv = base.model.nq, base.model.nv
+    obs = batch.reset()
+    assert obs.dtype == np.float32 and obs.shape == (3, *ref.observation_space.shape)
+    base.set_state(obs[0, :nq].astype(np.float64), obs[0, nq:nq + nv].astype(np.float64))
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        actions = rng.uniform(-scale, scale, size=(3, *batch.action_space.shape)).astype(np.float32)
+        obs, ended = batch.step(actions)
+        ref_obs, _, terminated, truncated, _ = ref.step(actions[0])
+        np.testing.assert_allclose(obs[0], ref_obs, rtol=tol, atol=tol * (1 + np.abs(ref_obs).max()))
+        assert ended[0] == (terminated or truncated)
+        if ended[0]:
+            break
+
+
+def test_masks_frozen_ends_and_resets() -> None:
+    batch = make_batch_env(_with_x("Hopper-v5"), 4, seed=0)
+    obs0 = batch.reset()
+    mask = np.array([True, False, True, False])
+    obs1, ended = batch.step(np.zeros((4, 3), dtype=np.float32), mask)
+    assert not ended.any()
+    np.testing.assert_array_equal(obs1[~mask], obs0[~mask])  # unstepped copies keep their observation
+    assert (obs1[mask] != obs0[mask]).any()
+    # a hopper kicked hard falls; its copy then stays frozen until reset
+    kick = np.tile(np.array([[1.0, -1.0, 1.0]], dtype=np.float32), (4, 1))
+    for _ in range(200):
+        obs, ended = batch.step(kick)
+        if ended.all():
+            break
+    assert ended.all()
+    frozen, again = batch.step(kick)
+    np.testing.assert_array_equal(frozen, obs)
+    assert again.all()
+    fresh = batch.reset(np.array([True, False, False, False]))
+    assert fresh[0, 1] > 1.2 and not batch.step(np.zeros((4, 3), np.float32), np.array([True, False, False, False]))[1][0]
+    with pytest.raises(NotImplementedError, match="no state access"):
+        batch.get_state()
+    with pytest.raises(NotImplementedError, match="no state access"):
+        batch.set_state(np.zeros((4, 12)))
+    assert not has_state_access(batch)
+
+
+def test_a_time_limit_ends_copies_and_no_limit_does_not() -> None:
+    limited = make_batch_env(_with_x("Swimmer-v5", max_episode_steps=5), 2, seed=0)
+    limited.reset()
+    ends = [limited.step(np.zeros((2, 2), np.float32))[1].copy() for _ in range(5)]
+    assert not ends[3].any() and ends[4].all()
+    unlimited = make_batch_env(_with_x("Swimmer-v5", max_episode_steps=5), 2, seed=0, time_limit=False)
+    unlimited.reset()
+    assert not any(unlimited.step(np.zeros((2, 2), np.float32))[1].any() for _ in range(20))
+
+
+def test_routing_falls_back_to_gymnasium_when_envpool_cannot_reproduce_the_env() -> None:
+    assert envpool_kwargs(_with_x("Hopper-v5")) == {"exclude_current_positions_from_observation": False}
+    # a keyword envpool spells differently, and a wrapper that changes the actions: Gymnasium's env
+    odd = make_batch_env(_with_x("Hopper-v5", healthy_z_range=(0.5, float("inf"))), 2, seed=0)
+    assert isinstance(odd, GymBatchEnv)
+    rescaled = gym.wrappers.RescaleAction(_with_x("Hopper-v5"), -2.0, 2.0)
+    assert isinstance(make_batch_env(rescaled, 2, seed=0), GymBatchEnv)
+    # Gymnasium's MuJoCo env has state access through qpos/qvel
+    assert odd.supports_state
+    odd.reset()
+    states = odd.get_state()
+    assert states.shape == (2, 12)
+    obs = odd.set_state(states[::-1].copy())
+    np.testing.assert_allclose(obs[0, :6], states[1, :6], rtol=1e-6)
+
+
+def test_the_descriptor_hides_the_planar_position_from_the_networks() -> None:
+    hopper = env_descriptor(_with_x("Hopper-v5"))
+    assert hopper.network_obs_indices == tuple(range(1, 12)) and hopper.position_dim == 0
+    assert hopper.velocity_dim == 6 and hopper.behaviour_dims == (0,)
+    ant = env_descriptor(_with_x("Ant-v5"))
+    assert ant.network_obs_indices[0] == 2 and ant.behaviour_dims == (0, 1) and ant.velocity_dim == 15
+    default = env_descriptor(gym.make("Hopper-v5"))  # x not observed: nothing to hide, nothing to measure
+    assert default.network_obs_indices == tuple(range(11)) and default.position_dim is None
+
+
+def test_hlsl_trains_on_hopper_with_warm_starts_and_no_state_access() -> None:
+    model = tiny_model(_with_x("Hopper-v5"), extensions=[WarmStart(0.5)]).learn()
+    assert model.trainer.done and model.num_timesteps > 0 and not model.trainer._state_access()
+    assert model.hierarchy.continuous and tuple(model.hierarchy.obs_indices) == tuple(range(1, 12))
+    obs, _ = _with_x("Hopper-v5").reset(seed=0)
+    action, _ = model.predict(obs, level=3, skill=[0.5, -0.5])
+    assert action.shape == (3,) and np.all(np.abs(action) <= 1.0)
