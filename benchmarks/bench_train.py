@@ -25,6 +25,7 @@ import time
 from collections import defaultdict
 from typing import Any
 
+import gymnasium as gym
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -83,10 +84,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--env", default="CartPole-mod", help="env id (default CartPole-mod)")
+    parser.add_argument("--make-kwargs", type=json.loads, default={},
+                        help='gym.make keywords as JSON, e.g. \'{"exclude_current_positions_from_observation": false}\'')
     parser.add_argument("--schedule", choices=["default", "quick"], default="default")
     parser.add_argument("--lstm", choices=lstm.LSTM_BACKENDS, default="cpp", help="LSTM backend (default cpp)")
     parser.add_argument("--json", type=str, default=None, help="write the rows and totals to this file")
     parser.add_argument("--save", type=str, default=None, help="save the trained model to this zip")
+    parser.add_argument("--env-scaled", action="store_true",
+                        help="size the grid with sb3_hlsl.training.env_scaling.env_scaled_kwargs (for slow envs)")
     args = parser.parse_args()
     lstm.set_lstm_backend(args.lstm)
     if args.lstm == "cpp":
@@ -94,7 +99,14 @@ def main() -> None:
         built = lstm.cpp_extension() is not None
         print(f"C++ LSTM extension {'ready' if built else 'NOT available (Python loops)'} in "
               f"{time.perf_counter() - t0:.1f} s (a first build on a machine takes about 40 s; then cached)")
-    model = HLSL(args.env, schedule=args.schedule, seed=args.seed)
+    env: Any = gym.make(args.env, **args.make_kwargs) if args.make_kwargs else args.env
+    scaled: dict[str, Any] = {}
+    if args.env_scaled:
+        from sb3_hlsl.training.env_scaling import env_scaled_kwargs
+
+        scaled = env_scaled_kwargs(env)
+        print(f"env-scaled schedule: {scaled}", flush=True)
+    model = HLSL(env, schedule=args.schedule, seed=args.seed, **scaled)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
           f"HLSL n_threads {model.n_threads} (torch default {torch.get_num_threads()}), LSTM backend {args.lstm}, "
           f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}", flush=True)
@@ -118,8 +130,8 @@ def main() -> None:
     metrics = {}
     grid = latent_grid(DEFAULT_GRID_POINTS, model.hierarchy.latent_dim)
     for level in range(1, model.n_levels + 1):
-        env = make_batch_env(args.env, len(grid), seed=12345, time_limit=False)
-        m = skill_metrics(model.hierarchy, level, env, grid)
+        batch = make_batch_env(env, len(grid), seed=12345, time_limit=False)
+        m = skill_metrics(model.hierarchy, level, batch, grid)
         metrics[level] = m.to_dict()
         travel = ("no position declared" if m.travel_range is None
                   else f"travel range {m.travel_range:7.2f} m, std {m.travel_std:6.2f} m")
@@ -129,7 +141,7 @@ def main() -> None:
         model.save(args.save)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"env": args.env, "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
+            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
                        "threads": model.n_threads,
                        "total_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "env_steps": model.num_timesteps,
                        "gradient_steps": model.trainer.gradient_steps, "phases": timer.rows,

@@ -9,6 +9,7 @@ from sb3_hlsl.hlsl import HLSL, HLSLPolicy, MlpPolicy, TrainingDivergedError
 from sb3_hlsl.hyperparams import skill_agent_kwargs
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.runs import Leaderboard, RunSpec, SeedRecord, train_seeds
+from sb3_hlsl.training.env_scaling import env_scaled_kwargs
 from sb3_hlsl.training.schedule import Phase, ScheduleConfig, build_schedule, default_schedule, quick_schedule
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.version import __version__
@@ -34,6 +35,7 @@ __all__ = [
     "__version__",
     "build_schedule",
     "default_schedule",
+    "env_scaled_kwargs",
     "make_batch_env",
     "quick_schedule",
     "skill_agent_kwargs",

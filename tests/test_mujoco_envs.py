@@ -9,21 +9,21 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 
 pytest.importorskip("mujoco", reason="MuJoCo tests need the mujoco extra: pip install -e '.[mujoco]'")
 pytest.importorskip("envpool", reason="envpool tests need the mujoco extra: pip install -e '.[mujoco]'")
 
-from conftest import tiny_model  # noqa: E402
+from conftest import tiny_model
 
-from sb3_hlsl.envs import GymBatchEnv, env_descriptor, make_batch_env  # noqa: E402
-from sb3_hlsl.envs.envpool_batch import EnvpoolBatchEnv, envpool_kwargs  # noqa: E402
-from sb3_hlsl.extensions import WarmStart  # noqa: E402
-from sb3_hlsl.sampling.rollout import has_state_access  # noqa: E402
+from sb3_hlsl.envs import GymBatchEnv, env_descriptor, make_batch_env
+from sb3_hlsl.envs.envpool_batch import EnvpoolBatchEnv, envpool_kwargs
+from sb3_hlsl.extensions import WarmStart
+from sb3_hlsl.sampling.rollout import has_state_access
 
 
 def _with_x(env_id: str, **kwargs) -> gym.Env:
-    return gym.make(env_id, exclude_current_positions_from_observation=False, **kwargs)
+    """The env with its planar position observed, as ``sb3_hlsl/<env_id>`` makes it."""
+    return gym.make(f"sb3_hlsl/{env_id}", **kwargs)
 
 
 @pytest.mark.parametrize(
@@ -75,8 +75,9 @@ def test_masks_frozen_ends_and_resets() -> None:
     frozen, again = batch.step(kick)
     np.testing.assert_array_equal(frozen, obs)
     assert again.all()
-    fresh = batch.reset(np.array([True, False, False, False]))
-    assert fresh[0, 1] > 1.2 and not batch.step(np.zeros((4, 3), np.float32), np.array([True, False, False, False]))[1][0]
+    first = np.array([True, False, False, False])
+    fresh = batch.reset(first)
+    assert fresh[0, 1] > 1.2 and not batch.step(np.zeros((4, 3), np.float32), first)[1][0]
     with pytest.raises(NotImplementedError, match="no state access"):
         batch.get_state()
     with pytest.raises(NotImplementedError, match="no state access"):
@@ -95,7 +96,8 @@ def test_a_time_limit_ends_copies_and_no_limit_does_not() -> None:
 
 
 def test_routing_falls_back_to_gymnasium_when_envpool_cannot_reproduce_the_env() -> None:
-    assert envpool_kwargs(_with_x("Hopper-v5")) == {"exclude_current_positions_from_observation": False}
+    assert envpool_kwargs(_with_x("Hopper-v5")) == ("Hopper-v5", {"exclude_current_positions_from_observation": False})
+    assert envpool_kwargs(gym.make("Hopper-v5")) == ("Hopper-v5", {})
     # a keyword envpool spells differently, and a wrapper that changes the actions: Gymnasium's env
     odd = make_batch_env(_with_x("Hopper-v5", healthy_z_range=(0.5, float("inf"))), 2, seed=0)
     assert isinstance(odd, GymBatchEnv)
@@ -113,9 +115,10 @@ def test_routing_falls_back_to_gymnasium_when_envpool_cannot_reproduce_the_env()
 def test_the_descriptor_hides_the_planar_position_from_the_networks() -> None:
     hopper = env_descriptor(_with_x("Hopper-v5"))
     assert hopper.network_obs_indices == tuple(range(1, 12)) and hopper.position_dim == 0
-    assert hopper.velocity_dim == 6 and hopper.behaviour_dims == (0,)
+    assert hopper.velocity_dim == 6 and hopper.behaviour_dims == (0,) and hopper.height_dim == 1
     ant = env_descriptor(_with_x("Ant-v5"))
     assert ant.network_obs_indices[0] == 2 and ant.behaviour_dims == (0, 1) and ant.velocity_dim == 15
+    assert ant.height_dim == 2 and env_descriptor(_with_x("Swimmer-v5")).height_dim is None
     default = env_descriptor(gym.make("Hopper-v5"))  # x not observed: nothing to hide, nothing to measure
     assert default.network_obs_indices == tuple(range(11)) and default.position_dim is None
 

@@ -279,3 +279,15 @@ def test_the_estimators_stay_importable_from_the_probe_module():
         assert getattr(repertoire, name) is getattr(repertoire_stats, name) and name in repertoire.__all__
     with pytest.raises(TypeError, match="ProbeConfig"):
         repertoire_metrics(None, 1, config={"n_points": 2})  # type: ignore[arg-type]
+
+
+def test_locomotion_features_read_travel_velocity_and_the_torsos_height():
+    t = np.arange(10, dtype=np.float64)
+    x = np.stack([0.1 * t, -0.2 * t])  # two bodies: forward at 1 m/s, backward at 2 m/s (dt 0.1)
+    x_dot = np.stack([np.full(10, 1.0), np.full(10, -2.0)])
+    height = np.stack([np.full(10, 1.25), 1.0 + 0.1 * (t % 2)])  # upright; bobbing 1.0 / 1.1
+    features = repertoire_stats.locomotion_features(x, x_dot, height, np.array([10, 6]), horizon=10)
+    assert features.shape == (2, 7)
+    np.testing.assert_allclose(features[0], [0.9, 1.0, 1.0, 0.0, 1.25, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(features[1, :3], [-1.0, -2.0, -2.0])
+    np.testing.assert_allclose(features[1, 4:], [1.05, 0.05, 0.6])  # only the 6 valid steps count

@@ -13,6 +13,13 @@ Importing this module registers the Gymnasium ids (guarded, so re-imports do not
 and the downstream tasks of :mod:`sb3_hlsl.envs.tasks` (``"CartPole-mod-travel"``,
 ``"CartPole-mod-speed"``, ``"CartPole-mod-hold"``, ``"CartPole-mod-hold-sparse"``).
 
+and, for each of Gymnasium's v5 MuJoCo locomotion envs, a twin that observes the torso's planar
+position (``"sb3_hlsl/Hopper-v5"``, ``"sb3_hlsl/Walker2d-v5"``, ``"sb3_hlsl/HalfCheetah-v5"``,
+``"sb3_hlsl/Ant-v5"``, ``"sb3_hlsl/Swimmer-v5"``: the same env made with
+``exclude_current_positions_from_observation=False``). HLSL's networks do not see that position
+(:func:`~sb3_hlsl.envs.descriptor.mujoco_descriptor`), so the skills are those of the plain env;
+the metrics (travel, coverage) need it, and a string id carries it through the CLI and reports.
+
 ``gym.make("sb3_hlsl:CartPole-mod")`` works in a fresh process: the ``module:`` prefix imports
 ``sb3_hlsl``, which imports this module.
 """
@@ -93,3 +100,16 @@ _TASK_ENTRY_POINTS = {
 for _task_id, _task_entry_point in _TASK_ENTRY_POINTS.items():
     if _task_id not in gym.registry:
         gym.register(id=_task_id, entry_point=_task_entry_point, max_episode_steps=1000)
+
+#: Gymnasium's v5 locomotion envs, by the module of their class
+_MUJOCO_MODULES = {"Hopper": "hopper", "Walker2d": "walker2d", "HalfCheetah": "half_cheetah", "Ant": "ant",
+                   "Swimmer": "swimmer"}
+for _name, _module in _MUJOCO_MODULES.items():
+    _id = f"sb3_hlsl/{_name}-v5"
+    if _id not in gym.registry:
+        gym.register(
+            id=_id,
+            entry_point=f"gymnasium.envs.mujoco.{_module}_v5:{_name}Env",
+            max_episode_steps=1000,
+            kwargs={"exclude_current_positions_from_observation": False},
+        )

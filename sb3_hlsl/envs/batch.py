@@ -392,11 +392,11 @@ def _fast_twin(env: gym.Env, num_envs: int, seed: int | None, time_limit: bool) 
     limit = _time_limit(env) if time_limit else None
     if isinstance(base, CartPoleModEnv):
         return BatchCartPoleMod.from_env(env, num_envs, seed=seed, max_episode_steps=limit)
-    pool_kwargs = envpool_kwargs(env)
-    if pool_kwargs is not None:
-        assert env.spec is not None
+    pool = envpool_kwargs(env)
+    if pool is not None:
+        pool_id, pool_kwargs = pool
         return EnvpoolBatchEnv(
-            env.spec.id, num_envs, seed, max_episode_steps=limit, descriptor=env_descriptor(env), **pool_kwargs
+            pool_id, num_envs, seed, max_episode_steps=limit, descriptor=env_descriptor(env), **pool_kwargs
         )
     twin = _TWINS.get(type(base))
     if twin is None:

@@ -57,6 +57,9 @@ class EnvDescriptor:
         on (MuJoCo's torso x, or x-y), on which METRA's state coverage counts 1 x 1 cells
         (:func:`~sb3_hlsl.evaluation.coverage.state_coverage`); None: ``(position_dim,)`` when
         there is a position, else no coverage.
+    :param height_dim: observation dimension of the torso's height (MuJoCo's z), which the repertoire
+        probe's locomotion features read (:func:`~sb3_hlsl.evaluation.repertoire_stats.locomotion_features`),
+        or None.
     """
 
     network_obs_indices: tuple[int, ...]
@@ -65,6 +68,7 @@ class EnvDescriptor:
     angle_limit: float | None = None
     velocity_dim: int | None = None
     coverage_dims: tuple[int, ...] | None = None
+    height_dim: int | None = None
 
     def __post_init__(self) -> None:
         indices = tuple(int(i) for i in self.network_obs_indices)
@@ -81,7 +85,7 @@ class EnvDescriptor:
                     f"coverage_dims must be one or two distinct observation indices, got {self.coverage_dims!r}"
                 )
             object.__setattr__(self, "coverage_dims", dims)
-        for name in ("position_dim", "angle_dim", "velocity_dim"):
+        for name in ("position_dim", "angle_dim", "velocity_dim", "height_dim"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 0):
                 raise ValueError(f"{name} must be None or a non-negative observation index, got {value!r}")
@@ -104,7 +108,8 @@ class EnvDescriptor:
         """Raise a clear error when an index does not exist in a ``obs_dim``-dimensional observation."""
         named = {"network_obs_indices": max(self.network_obs_indices), "position_dim": self.position_dim,
                  "angle_dim": self.angle_dim, "velocity_dim": self.velocity_dim,
-                 "coverage_dims": max(self.coverage_dims) if self.coverage_dims else None}
+                 "coverage_dims": max(self.coverage_dims) if self.coverage_dims else None,
+                 "height_dim": self.height_dim}
         for name, index in named.items():
             if index is not None and index >= obs_dim:
                 raise ValueError(
@@ -134,9 +139,9 @@ _GYMNASIUM_DESCRIPTORS: dict[type, EnvDescriptor] = {
 }
 
 
-#: Gymnasium's MuJoCo locomotion envs by class name: (hidden planar position dims, index of qpos's size)
-_MUJOCO_LOCOMOTION: dict[str, int] = {
-    "HopperEnv": 1, "Walker2dEnv": 1, "HalfCheetahEnv": 1, "AntEnv": 2, "SwimmerEnv": 2,
+#: Gymnasium's MuJoCo locomotion envs by class name: (planar position dims, the torso height's qpos index)
+_MUJOCO_LOCOMOTION: dict[str, tuple[int, int | None]] = {
+    "HopperEnv": (1, 1), "Walker2dEnv": (1, 1), "HalfCheetahEnv": (1, 1), "AntEnv": (2, 2), "SwimmerEnv": (2, None),
 }
 
 
@@ -148,11 +153,14 @@ def mujoco_descriptor(base: Any) -> EnvDescriptor | None:
     CartPole's x in the paper, the networks do not see the planar position (a skill should not key
     on where the body is), while the metrics read it: travel and coverage on x (x-y), steadiness on
     x's velocity ``qvel[0]``. Made the default way (position excluded) the env has no position to
-    read, and the descriptor says only what the networks see: everything.
+    read, and the descriptor says only what the networks see: everything. The torso's height (its
+    qpos z: Hopper, Walker2d, HalfCheetah ``qpos[1]``, Ant ``qpos[2]``; Swimmer has none) is what the
+    repertoire probe reads beside x's travel and velocity.
     """
-    n_planar = _MUJOCO_LOCOMOTION.get(type(base).__name__)
-    if n_planar is None or not type(base).__module__.startswith("gymnasium.envs.mujoco"):
+    known = _MUJOCO_LOCOMOTION.get(type(base).__name__)
+    if known is None or not type(base).__module__.startswith("gymnasium.envs.mujoco"):
         return None
+    n_planar, height = known
     obs_dim = int(base.observation_space.shape[0])
     if getattr(base, "_exclude_current_positions_from_observation", True):
         return EnvDescriptor.generic(obs_dim)
@@ -162,6 +170,7 @@ def mujoco_descriptor(base: Any) -> EnvDescriptor | None:
         position_dim=0,
         velocity_dim=nq,
         coverage_dims=tuple(range(n_planar)),
+        height_dim=height,
     ).check(obs_dim)
 
 

@@ -56,8 +56,8 @@ def envpool_available() -> bool:
     return importlib.util.find_spec("envpool") is not None
 
 
-def envpool_kwargs(env: gym.Env) -> dict[str, Any] | None:
-    """The envpool config that reproduces ``env`` (a Gymnasium v5 MuJoCo env), or None when none does.
+def envpool_kwargs(env: gym.Env) -> tuple[str, dict[str, Any]] | None:
+    """``(envpool id, config)`` that reproduce ``env`` (a Gymnasium v5 MuJoCo env), or None when none does.
 
     None when envpool is absent, the id is not one of :data:`ENVPOOL_MUJOCO_IDS`, a wrapper changes
     what actions or observations mean, or the env was made with a keyword envpool has no field of
@@ -65,7 +65,10 @@ def envpool_kwargs(env: gym.Env) -> dict[str, Any] | None:
     such envs go through :class:`~sb3_hlsl.envs.batch.GymBatchEnv`, which is slower but exact.
     """
     spec = env.spec
-    if spec is None or spec.id not in ENVPOOL_MUJOCO_IDS or not envpool_available():
+    if spec is None or spec.namespace not in (None, "sb3_hlsl"):
+        return None
+    base_id = f"{spec.name}-v{spec.version}"  # sb3_hlsl/Hopper-v5 is Hopper-v5 with the position observed
+    if base_id not in ENVPOOL_MUJOCO_IDS or not envpool_available():
         return None
     chain: list[gym.Env] = [env]
     while isinstance(chain[-1], gym.Wrapper):
@@ -77,11 +80,11 @@ def envpool_kwargs(env: gym.Env) -> dict[str, Any] | None:
         return None
     import envpool
 
-    fields = set(envpool.make_spec(spec.id).config._fields)
+    fields = set(envpool.make_spec(base_id).config._fields)
     kwargs = dict(spec.kwargs)
     if not set(kwargs) <= fields or not all(isinstance(v, (bool, int, float)) for v in kwargs.values()):
         return None
-    return kwargs
+    return base_id, kwargs
 
 
 class EnvpoolBatchEnv:

@@ -41,6 +41,7 @@ from sb3_hlsl.evaluation.repertoire_stats import (
     generic_features,
     held_out_predictions,
     hold_still_share,
+    locomotion_features,
     mutual_information,
     n_eff,
 )
@@ -67,6 +68,7 @@ __all__ = [
     "generic_features",
     "held_out_predictions",
     "hold_still_share",
+    "locomotion_features",
     "mutual_information",
     "n_eff",
     "repertoire_metrics",
@@ -344,12 +346,16 @@ def repertoire_metrics(
     fell = batch.terminated.numpy()
     lengths = batch.lengths.numpy()
     observations = batch.observations.numpy().astype(np.float64)  # (B, T, obs_dim)
-    x, x_dot, theta = (_column(observations, d) for d in (facts.position_dim, facts.velocity_dim, facts.angle_dim))
+    x, x_dot, theta, height = (
+        _column(observations, d) for d in (facts.position_dim, facts.velocity_dim, facts.angle_dim, facts.height_dim)
+    )
 
     # N_eff on the probe rollouts' behaviour
     p_obs, p_len = observations[probe_rows], lengths[probe_rows]
     if x is not None and x_dot is not None and theta is not None:
         features = behaviour_features(x[probe_rows], x_dot[probe_rows], theta[probe_rows], p_len, horizon)
+    elif x is not None and x_dot is not None and height is not None:
+        features = locomotion_features(x[probe_rows], x_dot[probe_rows], height[probe_rows], p_len, horizon)
     else:
         features = generic_features(p_obs, p_len, horizon)
     value, chance = n_eff(features, labels, seed=seed)

@@ -268,6 +268,26 @@ def behaviour_features(
     return np.stack(columns, axis=1)
 
 
+def locomotion_features(
+    x: np.ndarray, x_dot: np.ndarray, height: np.ndarray, lengths: np.ndarray, horizon: int | None = None
+) -> np.ndarray:
+    """Behaviour features of a legged or swimming body (MuJoCo): how it travels and how it carries itself.
+
+    The travel columns of :func:`behaviour_features` (travel, mean and late velocity of the torso's
+    x, the SD of that velocity), then the torso's mean height and its SD (upright, crouching,
+    hopping) and ``length / horizon`` (when it falls). ``height`` is the descriptor's ``height_dim``.
+
+    :returns: (n_traj, 7) float64.
+    """
+    height = _as_steps("height", height)
+    travel = behaviour_features(x, x_dot, np.zeros_like(height), lengths, horizon)
+    n, t_max = height.shape
+    lengths, valid = _steps(lengths, n, t_max)
+    mean_h = np.where(valid, height, 0.0).sum(axis=1) / lengths
+    sd_h = np.sqrt(np.where(valid, (height - mean_h[:, None]) ** 2, 0.0).sum(axis=1) / lengths)
+    return np.concatenate([travel[:, :4], mean_h[:, None], sd_h[:, None], travel[:, 7:8]], axis=1)
+
+
 def generic_features(observations: np.ndarray, lengths: np.ndarray, horizon: int) -> np.ndarray:
     """Features for an env that declares no position / velocity / angle: per dim mean and change, plus length.
 

@@ -36,6 +36,7 @@ from sb3_hlsl.evaluation.atlas import (
     save_png,
     skill_atlas_image,
 )
+from sb3_hlsl.evaluation.coverage import state_coverage
 from sb3_hlsl.evaluation.repertoire import ProbeConfig, repertoire_metrics
 from sb3_hlsl.evaluation.score import SCORE_FORMULA, selection_score
 from sb3_hlsl.model.hierarchy import SkillHierarchy
@@ -193,6 +194,19 @@ def repertoire_table(metrics: dict[str, Any]) -> str:
     return aligned_table(header, rows)
 
 
+def coverage_table(metrics: dict[str, Any]) -> str:
+    """State coverage per level (:mod:`~sb3_hlsl.evaluation.coverage`) as an aligned Markdown table; '' if none."""
+    n_levels = int(metrics["n_levels"])
+    entries = [metrics[f"level_{level}"].get("coverage") for level in range(1, n_levels + 1)]
+    if not any(entries):
+        return ""
+    header = ["level", "cells", "random-action cells", "ratio", "env steps"]
+    rows = [[str(level), "-", "-", "-", "-"] if not e else
+            [str(level), str(e["cells"]), str(e["random_cells"]), f"{e['ratio']:.2f}", str(e["env_steps"])]
+            for level, e in enumerate(entries, 1)]
+    return aligned_table(header, rows)
+
+
 def expressivity_table(metrics: dict[str, Any]) -> str:
     """Skill expressivity per level and task as an aligned Markdown table; '' if it was not measured."""
     measured = metrics.get("expressivity")
@@ -252,6 +266,18 @@ def markdown_report(
             "within 0.25 m/s of -1 / +1 m/s.",
             "",
             repertoire,
+            "",
+        ]
+    coverage = coverage_table(metrics)
+    if coverage:
+        lines += [
+            "## State coverage per level (METRA)",
+            "",
+            "Distinct 1 x 1 m cells of the body's position (x, or x-y) visited by 48 trajectories of skills with codes "
+            "uniform on the SkillWrapper's latent square, each run for the level's horizon from reset (stopping where "
+            "the episode ends), beside the same count for uniformly random actions over the same env steps.",
+            "",
+            coverage,
             "",
         ]
     expressivity = expressivity_table(metrics)
@@ -325,6 +351,7 @@ def write_report(
     images: bool = True,
     repertoire: bool = True,
     expressivity: bool = True,
+    coverage: bool = True,
 ) -> Report:
     """Measure every level of ``hierarchy`` on ``env_id`` and write metrics.json, report.md and the pictures.
 
@@ -339,6 +366,8 @@ def write_report(
         seconds per level) into ``level_L.repertoire``.
     :param expressivity: also measure skill expressivity (:func:`~sb3_hlsl.planning.skill_expressivity`,
         seconds; CartPole-mod only) into ``expressivity`` and ``level_L.expressivity``.
+    :param coverage: also count METRA's state coverage (:func:`~sb3_hlsl.evaluation.coverage.state_coverage`)
+        into ``level_L.coverage``, for envs whose descriptor declares a position.
     """
     if grid_points < 1 or atlas_points < 1:
         raise ValueError(f"grid sizes must be >= 1, got grid_points={grid_points}, atlas_points={atlas_points}")
@@ -367,6 +396,9 @@ def write_report(
             # strict JSON: an infinite consistency (no skill's mean travel differs) is written as null
             finite = {k: (v if math.isfinite(v) else None) for k, v in measured.items()}
             metrics[f"level_{level}"]["repertoire"] = finite
+        if coverage and descriptor.behaviour_dims:
+            counted = state_coverage(hierarchy, level, env_id, descriptor, seed=seed)
+            metrics[f"level_{level}"]["coverage"] = None if counted is None else counted.to_dict()
         if not draw:
             continue
         try:
