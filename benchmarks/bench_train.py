@@ -85,7 +85,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--env", default="CartPole-mod", help="env id (default CartPole-mod)")
     parser.add_argument("--make-kwargs", type=json.loads, default={},
-                        help='gym.make keywords as JSON, e.g. \'{"exclude_current_positions_from_observation": false}\'')
+                        help='gym.make keywords as JSON, e.g. \'{"max_episode_steps": 500}\'')
     parser.add_argument("--schedule", choices=["default", "quick"], default="default")
     parser.add_argument("--lstm", choices=lstm.LSTM_BACKENDS, default="cpp", help="LSTM backend (default cpp)")
     parser.add_argument("--json", type=str, default=None, help="write the rows and totals to this file")
@@ -141,7 +141,8 @@ def main() -> None:
         model.save(args.save)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
+            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled,
+                       "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
                        "threads": model.n_threads,
                        "total_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "env_steps": model.num_timesteps,
                        "gradient_steps": model.trainer.gradient_steps, "phases": timer.rows,

@@ -167,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--atlas-grid", type=_positive, default=DEFAULT_ATLAS_POINTS,
                         help="atlas grid points per latent dimension (default %(default)s)")
     report.add_argument("--env", default=None,
-                        help=f"env to measure in (default: the run's env from run.json, else {DEFAULT_ENV})")
+                        help="env to measure in (default: the run's env from run.json, else the env the model "
+                             f"was trained on, else {DEFAULT_ENV})")
     report.add_argument("--seed", type=int, default=0, help="reset seed of the rollouts (default 0)")
     report.add_argument("--no-images", action="store_true", help="numbers only (no Matplotlib needed)")
     report.set_defaults(handler=_cmd_report)
@@ -415,9 +416,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from sb3_hlsl.evaluation.report import write_report
 
     path = _resolve_model(args.model)
-    env_id = args.env or _model_run_info(path).get("env") or DEFAULT_ENV
-    _check_env_id(env_id)
     model = _load_model(path)
+    env_id = args.env or _model_run_info(path).get("env") or getattr(model, "train_env_id", None) or DEFAULT_ENV
+    _check_env_id(env_id)
     _check_env_fits(model, env_id)
     out = pathlib.Path(args.out) if args.out is not None else path.parent
     report = write_report(model.hierarchy, out, env_id, model_path=path, grid_points=args.grid,

@@ -93,3 +93,20 @@ def test_the_rl_zoo_yaml_matches(algo: str):
             else:
                 assert float(values[key]) == pytest.approx(expected, rel=1e-5), (key, steps)
     assert "level: 1" in text and "sb3_hlsl.wrappers.SkillWrapper" in text and "CartPole-mod-hold" in text
+
+
+def test_the_continuous_control_yaml_matches_for_every_env():
+    """Every env block of sac_continuous.yml is skill_agent_kwargs(7, "SAC") over level 1, 100k/1M primitive steps."""
+    text = (EXAMPLES / "sac_continuous.yml").read_text()
+    blocks = re.split(r"^(?=\S[^\n]*:\n)", text, flags=re.M)
+    envs = {}
+    for block in blocks:
+        head = re.match(r"^([^#\s][^:\n]*):\n", block)
+        if head:
+            envs[head.group(1)] = dict(re.findall(r"^  (\w+): ([^\s#]+)$", block, flags=re.M))
+    assert set(envs) == {"MountainCarContinuous-v0", "Pendulum-v1", "sb3_hlsl/Hopper-v5"}
+    for env_id, values in envs.items():
+        for key, expected in skill_agent_kwargs(7, "SAC").items():
+            assert float(values[key]) == pytest.approx(expected, rel=1e-5), (env_id, key)
+        assert int(values["n_timesteps"]) * 7 in (100_100, 1_000_300), env_id
+    assert text.count("level: 1") == 3

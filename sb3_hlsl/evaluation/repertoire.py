@@ -457,8 +457,9 @@ def _chain_length(
 ) -> float | None:
     """Mean episode length of ``chains`` chains of uniformly random level skills (None if unmeasurable).
 
-    One rollout per link, only the chains still standing active; each link starts where the chain's
-    last link ended (``final_states``), as ``SkillWrapper`` hands a new skill the current state.
+    One rollout per link, only the chains still standing active; each link continues the copies
+    where the chain's last link left them (``continue_mask``: no state access needed), as
+    ``SkillWrapper`` hands a new skill the current state.
     """
     if chains < 1:
         return None
@@ -468,22 +469,19 @@ def _chain_length(
     lengths = np.zeros((chains, n_links), dtype=np.int64)
     fell = np.zeros((chains, n_links), dtype=bool)
     try:
-        starts: np.ndarray | None = None
         standing = np.ones(chains, dtype=bool)
         for link in range(n_links):
             codes = torch.from_numpy((latent_scale * rng.uniform(-1.0, 1.0, (chains, hierarchy.latent_dim)))
                                      .astype(np.float32))
-            batch, _ = rollout(hierarchy, level, codes, env, start_states=starts,
-                               start_mask=None if starts is None else standing, active=standing)
-            if link == 0 and batch.final_states is None:
-                return None  # the env cannot report (so not set) its state
+            # link 0 from reset; then the standing chains go on where they are (no state written)
+            batch, _ = rollout(hierarchy, level, codes, env, continue_mask=None if link == 0 else standing,
+                               active=standing)
             assert batch.terminated is not None
             lengths[:, link] = np.where(standing, batch.lengths.numpy(), 0)
             fell[:, link] = standing & batch.terminated.numpy()
             standing &= ~fell[:, link]
             if not standing.any():
                 break
-            starts = batch.final_states
     finally:
         env.close()
     return float(chained_episode_lengths(lengths, fell, chain_steps).mean())

@@ -172,6 +172,8 @@ class HLSL(BaseAlgorithm):
         )
         if self.env is not None:
             check_spaces(self.observation_space, self.action_space)
+        #: the registered id of the env the model was trained on (saved; what ``sb3-hlsl report`` measures on)
+        self.train_env_id: str | None = _registered_id(self.env)
         if _init_setup_model:
             self._setup_model()
 
@@ -452,3 +454,14 @@ class HLSL(BaseAlgorithm):
 
 
 HLSL.__doc__ = (HLSL.__doc__ or "") + flat_form_doc()
+
+
+def _registered_id(env: Any) -> str | None:
+    """The Gymnasium id of the (first) env of a VecEnv, or None (no env, or one made without gym.make)."""
+    if env is None:
+        return None
+    try:
+        spec = env.get_attr("spec")[0]
+    except (AttributeError, IndexError):
+        return None
+    return getattr(spec, "id", None)

@@ -35,6 +35,8 @@ class TrajectoryBatch:
     :param terminated: (B,) bool, the copy's episode ended inside the trajectory.
     :param final_states: (B, S) float64 env states at the end (for warm-up starts), or None.
     :param skills: (B, latent) float32 the top-level code of each row, or None.
+    :param final_observations: (B, D) float32 observations at the end (after the last recorded
+        step), or None; where the travel metrics read the final position on envs without state access.
     """
 
     observations: Tensor
@@ -46,6 +48,7 @@ class TrajectoryBatch:
     terminated: Tensor | None = None
     final_states: np.ndarray | None = None
     skills: Tensor | None = None
+    final_observations: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         b = self.observations.shape[0]
@@ -84,6 +87,7 @@ class TrajectoryBatch:
             terminated=None if self.terminated is None else self.terminated[idx],
             final_states=None if self.final_states is None else self.final_states[idx.numpy()],
             skills=None if self.skills is None else self.skills[idx],
+            final_observations=None if self.final_observations is None else self.final_observations[idx.numpy()],
         )
 
     #: the tensors a saved batch keeps (``terminated`` / ``final_states`` only matter within an iteration)

@@ -159,6 +159,7 @@ def rollout(
         terminated=torch.from_numpy(ended),
         final_states=_final_states(env),
         skills=(skills[:, 0] if step_codes else skills).clone(),
+        final_observations=env.observe(),
     )
     return batch, codes_seen
 

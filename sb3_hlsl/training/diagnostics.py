@@ -89,7 +89,8 @@ def metrics_from_batch(
 ) -> SkillMetrics:
     """Compute :class:`SkillMetrics` from already sampled grid rollouts (one row per skill, from reset).
 
-    :param batch: the rollouts; ``final_states`` is needed when ``position_dim`` is not None.
+    :param batch: the rollouts; ``final_states`` (else ``final_observations``) is needed when
+        ``position_dim`` is not None.
     :param level: the level that produced them (recorded in the result).
     :param horizon: the level's horizon: a row of this length counts as a success.
     :param position_dim: observation (and state) dimension holding the position whose change is the
@@ -103,9 +104,10 @@ def metrics_from_batch(
         raise ValueError(f"rollout lengths exceed the horizon {horizon}: max is {int(lengths.max())}")
     travel: dict[str, float | None] = {}
     if position_dim is not None:
-        if batch.final_states is None:
+        final = batch.final_states if batch.final_states is not None else batch.final_observations
+        if final is None:
             raise ValueError("the batch has no final_states; pass position_dim=None to skip the travel metrics")
-        x_final = np.asarray(batch.final_states, dtype=np.float64)[:, position_dim]  # (N,)
+        x_final = np.asarray(final, dtype=np.float64)[:, position_dim]  # (N,)
         x_0 = batch.observations[:, 0, position_dim].detach().cpu().numpy().astype(np.float64)  # (N,)
         moved = x_final - x_0
         travel = {
@@ -178,7 +180,7 @@ def skill_metrics(
 
 def _position(batch: TrajectoryBatch, env: Any, descriptor: EnvDescriptor | None) -> int | None:
     """The position dimension for travel metrics: the descriptor's (or the env's), if the batch can show travel."""
-    if batch.final_states is None:
+    if batch.final_states is None and batch.final_observations is None:
         return None
     return (env_descriptor(env) if descriptor is None else descriptor).position_dim
 
