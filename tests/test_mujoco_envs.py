@@ -103,13 +103,29 @@ def test_routing_falls_back_to_gymnasium_when_envpool_cannot_reproduce_the_env()
     assert isinstance(odd, GymBatchEnv)
     rescaled = gym.wrappers.RescaleAction(_with_x("Hopper-v5"), -2.0, 2.0)
     assert isinstance(make_batch_env(rescaled, 2, seed=0), GymBatchEnv)
-    # Gymnasium's MuJoCo env has state access through qpos/qvel
+    # Gymnasium's MuJoCo env has state access through qpos, qvel and the solver's warm start
     assert odd.supports_state
     odd.reset()
     states = odd.get_state()
-    assert states.shape == (2, 12)
+    assert states.shape == (2, 6 + 6 + 6)
     obs = odd.set_state(states[::-1].copy())
     np.testing.assert_allclose(obs[0, :6], states[1, :6], rtol=1e-6)
+
+
+def test_a_copied_mujoco_state_continues_exactly_even_with_contacts() -> None:
+    """Ant's contacts: with qacc_warmstart in the state, a copy steps bit for bit like the original."""
+    batch = GymBatchEnv(lambda: _with_x("Ant-v5"), 2, seed=0)
+    batch.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(5):  # leave the reset pose, so the solver's warm start is not zero
+        batch.step(rng.uniform(-0.3, 0.3, (2, 8)).astype(np.float32))
+    state = batch.get_state()
+    batch.set_state(np.stack([state[0], state[0]]))
+    for _ in range(20):
+        action = rng.uniform(-0.3, 0.3, (1, 8)).astype(np.float32)
+        obs, ended = batch.step(np.concatenate([action, action]))
+        np.testing.assert_array_equal(obs[0], obs[1])
+        assert ended[0] == ended[1]
 
 
 def test_the_descriptor_hides_the_planar_position_from_the_networks() -> None:

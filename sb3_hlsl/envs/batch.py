@@ -356,18 +356,21 @@ def _classic_state_accessors(
 
 
 def _mujoco_state_accessors(base: Any) -> tuple[Callable[[], np.ndarray], Callable[[np.ndarray], Any]]:
-    """``[qpos, qvel]`` get/put for Gymnasium's MuJoCo envs (``MujocoEnv.set_state(qpos, qvel)``).
+    """``[qpos, qvel, qacc_warmstart]`` get/put for Gymnasium's MuJoCo envs (``MujocoEnv.set_state``).
 
-    (qpos, qvel) determine the future of the locomotion envs HLSL is used on (no activations,
-    no warm-started contacts there); the observation is the env's own ``_get_obs()``.
+    (qpos, qvel) alone do not determine the future where there are contacts: MuJoCo's constraint
+    solver starts from the previous step's accelerations (``qacc_warmstart``), and a copy without
+    them drifts from the original at its first step (1e-6 on Ant-v5). With them the copy steps
+    exactly as the original. The observation is the env's own ``_get_obs()``.
     """
-    nq = int(base.model.nq)
+    nq, nv = int(base.model.nq), int(base.model.nv)
 
     def get() -> np.ndarray:
-        return np.concatenate([base.data.qpos, base.data.qvel]).astype(np.float64)
+        return np.concatenate([base.data.qpos, base.data.qvel, base.data.qacc_warmstart]).astype(np.float64)
 
     def put(state: np.ndarray) -> np.ndarray:
-        base.set_state(state[:nq], state[nq:])
+        base.set_state(state[:nq], state[nq:nq + nv])
+        base.data.qacc_warmstart[:] = state[nq + nv:nq + 2 * nv]
         return base._get_obs()
 
     return get, put
