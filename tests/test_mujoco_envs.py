@@ -98,6 +98,7 @@ def test_a_time_limit_ends_copies_and_no_limit_does_not() -> None:
 def test_routing_falls_back_to_gymnasium_when_envpool_cannot_reproduce_the_env() -> None:
     assert envpool_kwargs(_with_x("Hopper-v5")) == ("Hopper-v5", {"exclude_current_positions_from_observation": False})
     assert envpool_kwargs(gym.make("Hopper-v5")) == ("Hopper-v5", {})
+    assert envpool_kwargs(gym.make("Hopper-v5", render_mode="rgb_array")) == ("Hopper-v5", {})  # as HLSL makes it
     # a keyword envpool spells differently, and a wrapper that changes the actions: Gymnasium's env
     odd = make_batch_env(_with_x("Hopper-v5", healthy_z_range=(0.5, float("inf"))), 2, seed=0)
     assert isinstance(odd, GymBatchEnv)
@@ -140,7 +141,9 @@ def test_the_descriptor_hides_the_planar_position_from_the_networks() -> None:
 
 
 def test_hlsl_trains_on_hopper_with_warm_starts_and_no_state_access() -> None:
-    model = tiny_model(_with_x("Hopper-v5"), extensions=[WarmStart(0.5)]).learn()
+    model = tiny_model("sb3_hlsl/Hopper-v5", extensions=[WarmStart(0.5)])
+    assert isinstance(model.trainer._env(4), EnvpoolBatchEnv)  # the id HLSL makes its env from goes to envpool
+    model.learn()
     assert model.trainer.done and model.num_timesteps > 0 and not model.trainer._state_access()
     assert model.hierarchy.continuous and tuple(model.hierarchy.obs_indices) == tuple(range(1, 12))
     obs, _ = _with_x("Hopper-v5").reset(seed=0)

@@ -47,6 +47,9 @@ __all__ = ["ENVPOOL_MUJOCO_IDS", "EnvpoolBatchEnv", "envpool_available", "envpoo
 #: Gymnasium ids that envpool implements with Gymnasium's v5 semantics (same XML, rewards, ends)
 ENVPOOL_MUJOCO_IDS = frozenset({"Hopper-v5", "Walker2d-v5", "HalfCheetah-v5", "Ant-v5", "Swimmer-v5"})
 
+#: Gymnasium MuJoCo keywords that only change rendering, which envpool's stepping does not do
+_RENDER_KWARGS = frozenset({"render_mode", "width", "height", "camera_id", "camera_name", "default_camera_config"})
+
 #: a time limit no rollout reaches: what "no TimeLimit" means to envpool, which always has one
 _NO_LIMIT = 2**30
 
@@ -81,7 +84,8 @@ def envpool_kwargs(env: gym.Env) -> tuple[str, dict[str, Any]] | None:
     import envpool
 
     fields = set(envpool.make_spec(base_id).config._fields)
-    kwargs = dict(spec.kwargs)
+    # How the env renders does not change its dynamics (HLSL makes its env with render_mode="rgb_array")
+    kwargs = {k: v for k, v in spec.kwargs.items() if k not in _RENDER_KWARGS}
     if not set(kwargs) <= fields or not all(isinstance(v, (bool, int, float)) for v in kwargs.values()):
         return None
     return base_id, kwargs
