@@ -240,7 +240,7 @@ def skill_atlas_figure(data: AtlasData, title: str = "", panel_inches: float = 1
     head = title or f"level {data.level}: {n} skills from reset (argmax, horizon {horizon} steps)"
     legend = []
     if x is not None:
-        legend.append(f"blue: cart travel x(t) - x(0) (±1 = ±{x_scale:.3g} m)")
+        legend.append(f"blue: travel x(t) - x(0) (±1 = ±{x_scale:.3g} m)")
     if theta is not None:
         legend.append(f"orange: pole angle (±1 = ±{math.degrees(theta_scale):.0f}°)")
     fig.suptitle(f"{head}\n" + ("   ".join(legend) or "the env declares no position or angle to draw"), fontsize=9)
