@@ -65,3 +65,16 @@ def test_hlsl_trains_on_mountain_car_continuous() -> None:
     assert model.hierarchy.continuous and model.trainer.done
     action, _ = model.predict(np.array([-0.5, 0.0], dtype=np.float32), level=3)
     assert action.shape == (1,) and -1.0 <= float(action[0]) <= 1.0
+
+
+def test_the_report_measures_on_the_env_the_model_was_trained_on(pendulum_model: HLSL, tmp_path) -> None:
+    """A bare zip (no run.json) knows its env: ``sb3-hlsl report`` needs no --env."""
+    import json
+
+    from sb3_hlsl.cli import main
+
+    pendulum_model.save(tmp_path / "pendulum.zip")
+    assert HLSL.load(tmp_path / "pendulum.zip").train_env_id == "Pendulum-v1"
+    assert main(["report", str(tmp_path / "pendulum.zip"), "--no-images", "--grid", "3"]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["env"] == "Pendulum-v1" and "coverage" not in metrics["level_1"]  # Pendulum has no position
