@@ -162,3 +162,24 @@ def test_extension_scalars_reach_tensorboard(tmp_path) -> None:
     scalars = set(read_events(tmp_path / "HLSL_1").Tags()["scalars"])
     assert {"extensions/free_bits/floor", "extensions/free_bits/below_floor"} <= scalars
     assert "hparams" not in scalars
+
+
+def test_expressivity_is_logged_for_every_trained_level_and_leaves_training_unchanged(tmp_path) -> None:
+    """issue 23's yardstick per phase: the planner's share on hold for levels 1 .. the highest trained so far."""
+    from conftest import assert_same_weights, policy_weights
+
+    model = tiny_model(tensorboard_log=str(tmp_path / "on"), log_repertoire=False, log_expressivity=["hold"])
+    model.learn()
+    events = read_events(tmp_path / "on" / "HLSL_1")
+    scalars = set(events.Tags()["scalars"])
+    assert {f"expressivity/level_{level}/hold" for level in (1, 2, 3)} <= scalars
+    assert not any(tag.endswith("goto+10") for tag in scalars)  # only the tasks asked for
+    # level 1 is measured after every phase (5), level 3 only after phases that trained it or came later
+    assert len(events.Scalars("expressivity/level_1/hold")) == QUICK_ITERATIONS
+    assert len(events.Scalars("expressivity/level_3/hold")) < QUICK_ITERATIONS
+    assert all(0.0 <= e.value <= 2.0 for e in events.Scalars("expressivity/level_1/hold"))
+    quiet = tiny_model(tensorboard_log=str(tmp_path / "off"), log_repertoire=False)
+    quiet.learn()
+    assert_same_weights(policy_weights(model), policy_weights(quiet))
+    with pytest.raises(ValueError, match="log_expressivity takes True or a list"):
+        tiny_model(log_expressivity=["hover"])

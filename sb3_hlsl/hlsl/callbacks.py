@@ -99,6 +99,8 @@ class SB3Hooks(TrainerHooks):
         self.writer: Any = tensorboard[0].writer if tensorboard and model.log_gradient_steps else None
         # A model saved before the option existed has no attribute: it gets the default (on).
         self.measure_repertoire = bool(tensorboard) and getattr(model, "log_repertoire", True)
+        self.expressivity_tasks = _expressivity_tasks(model) if tensorboard else ()
+        self._primitive_returns: dict[str, float] = {}  # the yardstick: measured once per learn() call
 
     def stop_requested(self) -> bool:
         budget_spent = self.budget_end is not None and self.model.num_timesteps >= self.budget_end
@@ -146,6 +148,24 @@ class SB3Hooks(TrainerHooks):
             if key not in ("level", "horizon", "n_skills_probed", "n_starts") and math.isfinite(value):
                 self.model.logger.record(f"repertoire/level_{level}/{key}", value)
 
+    def _log_expressivity(self, trained_levels: int) -> None:
+        """Skill expressivity of every level trained so far (issue 23's yardstick), one episode per task.
+
+        All levels, not only the phase's: a primitive-retraining phase can break the levels above it.
+        """
+        from sb3_hlsl.planning import skill_expressivity
+
+        measured = skill_expressivity(self.model.hierarchy, levels=range(1, trained_levels + 1),
+                                      tasks=self.expressivity_tasks, n_episodes=1,
+                                      primitive_returns=self._primitive_returns or None)
+        for name, entry in measured["tasks"].items():
+            self._primitive_returns[name] = entry["primitive_return"]
+        for level, shares in measured["levels"].items():
+            for name, share in shares.items():
+                if share is not None:
+                    self.model.logger.record(f"expressivity/level_{level}/{name}", share)
+        self.model.logger.record("time/expressivity_seconds", measured["seconds"])
+
     def _log(self, record: IterationRecord) -> None:
         model, logger = self.model, self.model.logger
         level = record.phase.level
@@ -164,6 +184,9 @@ class SB3Hooks(TrainerHooks):
             logger.record(f"extensions/{key}", value)
         if record.phase_done and self.measure_repertoire:
             self._log_repertoire(level)
+        if record.phase_done and self.expressivity_tasks:
+            schedule = model.trainer.schedule[: record.phase_index + 1]
+            self._log_expressivity(max(p.level for p in schedule))
         logger.record("time/sampling_seconds", record.sampling_seconds)
         logger.record("time/training_seconds", record.training_seconds)
         if not self.draw_latent_map:
@@ -178,3 +201,17 @@ class SB3Hooks(TrainerHooks):
             logger.record(f"latent_grid/level_{level}", Image(image, "HWC"), exclude=("stdout", "log", "json", "csv"))
         except gym.error.DependencyNotInstalled:
             pass
+
+
+def _expressivity_tasks(model: Any) -> tuple[str, ...]:
+    """The tasks ``HLSL(log_expressivity=...)`` asks for; () when off or when the env is not CartPole-mod."""
+    wanted = getattr(model, "log_expressivity", False)
+    if not wanted:
+        return ()
+    from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
+    from sb3_hlsl.planning.expressivity import DEFAULT_EXPRESSIVITY_TASKS
+
+    base = model.env.envs[0].unwrapped if hasattr(model.env, "envs") else None
+    if not isinstance(base, CartPoleModEnv):
+        return ()
+    return DEFAULT_EXPRESSIVITY_TASKS if wanted is True else tuple(wanted)

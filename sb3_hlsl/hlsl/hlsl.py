@@ -93,6 +93,13 @@ class HLSL(BaseAlgorithm):
         survival from reset and warm states, consistency, steadiness; 0.1-3 s a phase) and write it
         to TensorBoard as ``repertoire/level_L/*``. Only with a TensorBoard log; it draws no random
         numbers from training's generators, so training is the same with or without it.
+    :param log_expressivity: at the end of every phase, measure the skill expressivity of every level
+        trained so far (:func:`~sb3_hlsl.planning.skill_expressivity`: the planner's return over the
+        level's skills as a share of the planner over primitive actions, one episode per task) and
+        write it to TensorBoard as ``expressivity/level_L/<task>``. True: the tasks "hold",
+        "goto+10" and "goto-10"; a sequence: those tasks. Off by default (3-25 s a phase);
+        CartPole-mod only (the planner's tasks are its); only with a TensorBoard log. It draws no
+        random numbers from training's generators.
     :param tensorboard_log: TensorBoard log folder.
     :param policy_kwargs: extra keyword arguments of the policy.
     :param verbose: 0 silent, 1 a line per iteration (and SB3's stdout logger), 2 debug.
@@ -118,6 +125,7 @@ class HLSL(BaseAlgorithm):
         checkpoint_dir: str | os.PathLike | None = None,
         log_gradient_steps: bool = True,
         log_repertoire: bool = True,
+        log_expressivity: bool | Sequence[str] = False,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         verbose: int = 0,
@@ -159,6 +167,15 @@ class HLSL(BaseAlgorithm):
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
         self.log_repertoire = log_repertoire
+        if not isinstance(log_expressivity, bool):
+            from sb3_hlsl.planning.expressivity import EXPRESSIVITY_TASKS
+
+            unknown = [t for t in log_expressivity if t not in EXPRESSIVITY_TASKS]
+            if unknown or isinstance(log_expressivity, str):
+                raise ValueError(f"log_expressivity takes True or a list of task names from "
+                                 f"{sorted(EXPRESSIVITY_TASKS)}, got {log_expressivity!r}")
+            log_expressivity = list(log_expressivity)
+        self.log_expressivity = log_expressivity
         super().__init__(
             policy=policy,  # type: ignore[arg-type]
             env=env,  # type: ignore[arg-type]

@@ -57,6 +57,7 @@ def skill_expressivity(
     n_episodes: int = 1,
     seed: int = 0,
     grid_points: int = 9,
+    primitive_returns: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """Planner returns per level and task, and their shares of the primitive planner's.
 
@@ -66,6 +67,9 @@ def skill_expressivity(
     :param n_episodes: episodes per planner (reset seeds ``seed .. seed + n - 1``; the planner and the
         skills are deterministic, so one episode per start state is the whole story).
     :param grid_points: skill grid points per latent dimension.
+    :param primitive_returns: the primitive planner's mean returns by task name, from an earlier call
+        with the same ``n_episodes`` and ``seed`` (``result["tasks"][name]["primitive_return"]``): the
+        yardstick does not depend on the model, so a caller measuring often computes it once.
     :returns: ``{"tasks": {name: {"primitive_return", "levels": {L: {"return", "share", "steps",
         "success_rate"}}}}, "levels": {L: {name: share}}, "seconds", ...}`` (JSON-ready; shares are
         None where the primitive planner scores 0).
@@ -85,18 +89,22 @@ def skill_expressivity(
     seconds = 0.0
     for name in names:
         task = EXPRESSIVITY_TASKS[name]()
-        primitive = SkillPlanner.primitive(task, steps=hierarchy.config.chunk_length)
-        base = primitive.evaluate(n_episodes, seed)
-        primitive.close()
-        seconds += base.seconds
-        entry: dict[str, Any] = {"primitive_return": base.mean_return, "levels": {}}
+        if primitive_returns is not None and name in primitive_returns:
+            base_return = float(primitive_returns[name])
+        else:
+            primitive = SkillPlanner.primitive(task, steps=hierarchy.config.chunk_length)
+            base = primitive.evaluate(n_episodes, seed)
+            primitive.close()
+            seconds += base.seconds
+            base_return = base.mean_return
+        entry: dict[str, Any] = {"primitive_return": base_return, "levels": {}}
         for level in chosen_levels:
             steps = expressivity_steps(hierarchy, level)
             planner = SkillPlanner.for_level(hierarchy, level, task, steps=steps, grid_points=grid_points)
             run = planner.evaluate(n_episodes, seed)
             planner.close()
             seconds += run.seconds
-            share = run.mean_return / base.mean_return if base.mean_return > 0 else None
+            share = run.mean_return / base_return if base_return > 0 else None
             entry["levels"][str(level)] = {"return": run.mean_return, "share": share, "steps": steps,
                                            "success_rate": run.success_rate,
                                            "mean_length": float(np.mean(run.lengths))}
