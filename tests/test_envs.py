@@ -582,3 +582,26 @@ def test_env_descriptor_bad_declarations_give_clear_errors() -> None:
 
     with pytest.raises(TypeError, match=r"must be an sb3_hlsl\.envs\.EnvDescriptor"):
         env_descriptor(WrongType())
+
+
+def test_a_prefix_is_the_first_copies_of_its_parent_and_leaves_the_rest_alone():
+    from sb3_hlsl.envs.prefix import BatchPrefix
+
+    parent = BatchCartPoleMod(5, seed=0)
+    parent.reset()
+    before = parent.get_state()
+    view = BatchPrefix(parent, 3)
+    assert view.num_envs == 3 and view.hlsl_descriptor == parent.hlsl_descriptor
+    obs, ended = view.step(np.array([1, 0, 1]), np.array([True, True, False]))
+    after = parent.get_state()
+    assert obs.shape == (3, 4) and ended.shape == (3,)
+    np.testing.assert_array_equal(after[2:], before[2:])  # unmasked and outside copies untouched
+    assert (after[:2] != before[:2]).any(axis=1).all()
+    np.testing.assert_array_equal(view.get_state(), after[:3])
+    np.testing.assert_array_equal(view.observe(), parent.observe()[:3])
+    view.set_state(before[:3])
+    np.testing.assert_array_equal(parent.get_state()[:3], before[:3])
+    view.close()
+    parent.step(np.zeros(5, dtype=np.int64))  # the parent still works
+    with pytest.raises(ValueError, match="num_envs <= 5"):
+        BatchPrefix(parent, 6)

@@ -149,3 +149,17 @@ def test_hlsl_trains_on_hopper_with_warm_starts_and_no_state_access() -> None:
     obs, _ = _with_x("Hopper-v5").reset(seed=0)
     action, _ = model.predict(obs, level=3, skill=[0.5, -0.5])
     assert action.shape == (3,) and np.all(np.abs(action) <= 1.0)
+
+
+def test_the_trainer_serves_smaller_batches_from_the_first_copies_of_a_pool() -> None:
+    """envpool's copies cost 1-2 MB each: smaller requests reuse a bigger pool instead of making one."""
+    from sb3_hlsl.envs.prefix import BatchPrefix
+
+    model = tiny_model("sb3_hlsl/Hopper-v5")
+    big = model.trainer._env(16)
+    small = model.trainer._env(4)
+    assert isinstance(small, BatchPrefix) and small.parent is big and not small.supports_state
+    model.learn()
+    pools = [e for e in model.trainer._envs.values() if isinstance(e, EnvpoolBatchEnv)]
+    prefixes = [e for e in model.trainer._envs.values() if isinstance(e, BatchPrefix)]
+    assert prefixes and len(pools) < len(model.trainer._envs)

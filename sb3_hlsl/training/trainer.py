@@ -29,6 +29,7 @@ from torch import Tensor
 
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.envs.prefix import BatchPrefix
 from sb3_hlsl.extensions.base import Extension, extensions_from_config
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.context import SamplingContext
@@ -311,7 +312,13 @@ class HLSLTrainer:
         """A batch of ``n`` env copies, re-seeded from the run's generator (so runs are reproducible)."""
         env = self._envs.get(n)
         if env is None:
-            env = make_batch_env(self.env_template_or_raise(), n, time_limit=False)
+            # Envs without state access are envpool's MuJoCo, whose copies are costly in memory: a smaller
+            # batch is the first copies of a bigger one (safe there: envs/prefix.py says why).
+            bigger = [e for e in self._envs.values() if e.num_envs > n and not isinstance(e, BatchPrefix)]
+            if bigger and not self._state_access():
+                env = BatchPrefix(min(bigger, key=lambda e: e.num_envs), n)
+            else:
+                env = make_batch_env(self.env_template_or_raise(), n, time_limit=False)
             self._envs[n] = env
         env.seed(int(self.rng.integers(2**31)))
         return env
