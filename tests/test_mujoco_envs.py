@@ -140,6 +140,7 @@ def test_the_descriptor_hides_the_planar_position_from_the_networks() -> None:
     assert default.network_obs_indices == tuple(range(11)) and default.position_dim is None
 
 
+@pytest.mark.slow  # a whole quick schedule on MuJoCo
 def test_hlsl_trains_on_hopper_with_warm_starts_and_no_state_access() -> None:
     model = tiny_model("sb3_hlsl/Hopper-v5", extensions=[WarmStart(0.5)])
     assert isinstance(model.trainer._env(4), EnvpoolBatchEnv)  # the id HLSL makes its env from goes to envpool
@@ -151,6 +152,7 @@ def test_hlsl_trains_on_hopper_with_warm_starts_and_no_state_access() -> None:
     assert action.shape == (3,) and np.all(np.abs(action) <= 1.0)
 
 
+@pytest.mark.slow  # a whole quick schedule on MuJoCo
 def test_the_trainer_serves_smaller_batches_from_the_first_copies_of_a_pool() -> None:
     """envpool's copies cost 1-2 MB each: smaller requests reuse a bigger pool instead of making one."""
     from sb3_hlsl.envs.prefix import BatchPrefix

@@ -164,6 +164,7 @@ def test_extension_scalars_reach_tensorboard(tmp_path) -> None:
     assert "hparams" not in scalars
 
 
+@pytest.mark.slow  # two quick runs and a planner per phase
 def test_expressivity_is_logged_for_every_trained_level_and_leaves_training_unchanged(tmp_path) -> None:
     """issue 23's yardstick per phase: the planner's share on hold for levels 1 .. the highest trained so far."""
     from conftest import assert_same_weights, policy_weights
