@@ -92,6 +92,8 @@ def main() -> None:
     parser.add_argument("--save", type=str, default=None, help="save the trained model to this zip")
     parser.add_argument("--env-scaled", action="store_true",
                         help="size the grid with sb3_hlsl.training.env_scaling.env_scaled_kwargs (for slow envs)")
+    parser.add_argument("--extension", action="append", default=[], metavar="NAME",
+                        help="add a registered extension with its defaults (repeatable), e.g. composition_guard")
     args = parser.parse_args()
     lstm.set_lstm_backend(args.lstm)
     if args.lstm == "cpp":
@@ -106,7 +108,8 @@ def main() -> None:
 
         scaled = env_scaled_kwargs(env)
         print(f"env-scaled schedule: {scaled}", flush=True)
-    model = HLSL(env, schedule=args.schedule, seed=args.seed, **scaled)
+    extensions = [{"name": name} for name in args.extension] or None
+    model = HLSL(env, schedule=args.schedule, seed=args.seed, extensions=extensions, **scaled)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
           f"HLSL n_threads {model.n_threads} (torch default {torch.get_num_threads()}), LSTM backend {args.lstm}, "
           f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}", flush=True)
@@ -141,7 +144,7 @@ def main() -> None:
         model.save(args.save)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled,
+            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "extensions": args.extension,
                        "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
                        "threads": model.n_threads,
                        "total_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "env_steps": model.num_timesteps,
