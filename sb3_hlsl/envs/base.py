@@ -23,7 +23,9 @@ Conventions (shapes use B = ``num_envs``, D = observation size, S = state size):
 - ``mask`` arguments are bool arrays ``(B,)`` that select the copies a call acts on; ``None`` means
   all copies;
 - states are ``float64`` arrays ``(B, S)`` that fully determine the future of a copy, so a rollout
-  can start where another one ended.
+  can start where another one ended. A batch that cannot report or set its state (envpool) says
+  so with a ``supports_state = False`` attribute (absent means True) and raises
+  ``NotImplementedError`` from ``get_state`` / ``set_state``; HLSL then runs warm-ups in place.
 """
 
 from __future__ import annotations
