@@ -94,6 +94,8 @@ def main() -> None:
                         help="size the grid with sb3_hlsl.training.env_scaling.env_scaled_kwargs (for slow envs)")
     parser.add_argument("--extension", action="append", default=[], metavar="NAME",
                         help="add a registered extension with its defaults (repeatable), e.g. composition_guard")
+    parser.add_argument("--grid", type=int, default=None,
+                        help="grid_points_per_dim (pins the env-scaled grid, whose speed probe is noisy)")
     args = parser.parse_args()
     lstm.set_lstm_backend(args.lstm)
     if args.lstm == "cpp":
@@ -108,6 +110,8 @@ def main() -> None:
 
         scaled = env_scaled_kwargs(env)
         print(f"env-scaled schedule: {scaled}", flush=True)
+    if args.grid is not None:
+        scaled = {"grid_points_per_dim": args.grid}
     extensions = [{"name": name} for name in args.extension] or None
     model = HLSL(env, schedule=args.schedule, seed=args.seed, extensions=extensions, **scaled)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
