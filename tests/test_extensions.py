@@ -113,6 +113,21 @@ def test_a_rejected_iteration_is_undone_at_any_level():
     assert any(not torch.equal(start[k], after[k]) for k in start if ".levels.0." in k)
 
 
+def test_an_undone_first_primitive_iteration_retrains_on_the_phases_first_data():
+    """Regression: the first data of a primitive phase are made before the undo point, so undoing
+    iteration 0 keeps them (it used to restore 'no data' and stop the next iteration with an assert)."""
+    before = tiny_model(schedule=MULTI_ITERATION_SCHEDULE)
+    start = policy_weights(before)
+    records = []
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[RejectLevel(1)])
+    model.trainer.run(_Collect(records))
+    assert [r.undone for r in records] == [True, True, False, False, False]
+    after = policy_weights(model)
+    level1 = [k for k in start if ".levels.0." in k]
+    assert level1 and all(torch.equal(start[k], after[k]) for k in level1)
+    assert records[0].sampling_seconds > 0 and model.trainer.done
+
+
 def test_extensions_are_saved_with_the_model_and_resume_with_their_state(tmp_path):
     model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[SelectionTemperature(4.0), FreeBits(0.5)])
     model.learn(total_timesteps=1)  # stops at the first safe point

@@ -26,6 +26,7 @@ class PhaseState:
     pending: TrajectoryBatch | None = None  # level 1: the data of the next training call
     pending_epochs: int = 0
     beta_mode: BetaMode = "logistic"
+    first_data_seconds: float = 0.0  # level 1: time spent on the pending first data before the iteration began
 
 
 @dataclass

@@ -171,6 +171,9 @@ class HLSLTrainer:
         if self.iteration == 0:
             self._start_phase(phase)
         guards = [e for e in self.extensions if e.guards(self, phase)]
+        if guards and phase.level == 1 and self.iteration == 0 and self._phase is not None:
+            # the first data exist before the undo point: an undone first iteration retrains on them
+            self._phase.first_data_seconds = self._first_primitive_data(phase)
         undo_point = UndoPoint.take(self.hierarchy, phase.level, self._phase, self._reset_batch) if guards else None
         record = self._primitive_step(phase) if phase.level == 1 else self._level_step(phase)
         record.phase_index, record.iteration = self.phase_index, self.iteration
@@ -208,6 +211,27 @@ class HLSLTrainer:
         for extension in self.extensions:
             extension.on_phase_start(self, phase)
 
+    def _first_primitive_data(self, phase: Phase) -> float:
+        """A primitive phase's first data, as the phase's pending data: random-action or bootstrapped pairs.
+
+        Returns the seconds it took (counted as the first iteration's sampling time).
+        """
+        state, s = self._phase, self.settings
+        assert state is not None
+        t0 = time.perf_counter()
+        if phase.bootstrap is None:
+            data, steps = random_action_pairs(
+                self._context(), s.primitive_random_sequences, self.hierarchy.config.primitive_pairs
+            )
+            state.pending_epochs = phase.initial_epochs
+        else:
+            data, steps, _ = self._primitive_sets(phase, self.grid, n_sets=1)
+            state.pending_epochs = s.bootstrap_initial_epochs
+        self.count_env_steps(steps)
+        state.pending = data
+        state.beta_mode = "const" if phase.beta_const else "logistic"
+        return time.perf_counter() - t0
+
     def _primitive_step(self, phase: Phase) -> IterationRecord:
         """Level 1: train on the pending data, then select skills and sample the next pending data."""
         state = self._phase
@@ -215,22 +239,13 @@ class HLSLTrainer:
         s = self.settings
         c = self.iteration
         t0 = time.perf_counter()
-        # 1. The data to train on: at the first iteration random-action or bootstrapped pairs.
-        if c == 0:
-            if phase.bootstrap is None:
-                data, steps = random_action_pairs(
-                    self._context(), s.primitive_random_sequences, self.hierarchy.config.primitive_pairs
-                )
-                state.pending_epochs = phase.initial_epochs
-            else:
-                data, steps, _ = self._primitive_sets(phase, self.grid, n_sets=1)
-                state.pending_epochs = s.bootstrap_initial_epochs
-            self.count_env_steps(steps)
-            state.pending = data
-            state.beta_mode = "const" if phase.beta_const else "logistic"
+        # 1. The data to train on: at the first iteration random-action or bootstrapped pairs (made
+        #    before the undo point when an extension guards, so an undone first iteration keeps them).
+        first_data_seconds = 0.0 if c > 0 or state.pending is not None else self._first_primitive_data(phase)
         assert state.pending is not None
         data, epochs, beta_mode = state.pending, state.pending_epochs, state.beta_mode
-        t_sample = time.perf_counter() - t0
+        t_sample = time.perf_counter() - t0 + state.first_data_seconds + first_data_seconds
+        state.first_data_seconds = 0.0
         # 2. Train the primitive VAE.
         t1 = time.perf_counter()
         stats = self._train(1, data, epochs, beta_mode)
