@@ -25,7 +25,7 @@ from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.model.latent import DEFAULT_LATENT_SCALE
 from sb3_hlsl.sampling.rollout import rollout
 
-__all__ = ["CoverageResult", "cells_visited", "random_action_cells", "state_coverage"]
+__all__ = ["CoverageResult", "cells_visited", "random_action_cells", "state_coverage", "uniform_random_actions"]
 
 #: METRA's protocol: 48 trajectories of random skills
 DEFAULT_TRAJECTORIES = 48
@@ -68,6 +68,13 @@ def cells_visited(positions: np.ndarray, cell: float = 1.0) -> int:
     return len(np.unique(np.floor(p / cell).astype(np.int64), axis=0))
 
 
+def uniform_random_actions(space: Any, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` uniformly random actions of a ``Discrete`` (indices) or ``Box`` (float32 rows) action space."""
+    if hasattr(space, "n"):
+        return rng.integers(0, int(space.n), size=n)
+    return rng.uniform(space.low, space.high, size=(n, *space.shape)).astype(np.float32)
+
+
 def random_action_cells(
     env: Any, n_copies: int, env_steps: int, dims: tuple[int, ...], cell: float = 1.0, seed: int = 0
 ) -> tuple[int, int]:
@@ -84,11 +91,7 @@ def random_action_cells(
         steps_each = -(-env_steps // n_copies)  # ceil: every copy the same number of steps
         space = batch.action_space
         for _ in range(steps_each):
-            if hasattr(space, "n"):
-                actions = rng.integers(0, int(space.n), size=n_copies)  # type: ignore[attr-defined]
-            else:
-                actions = rng.uniform(space.low, space.high, size=(n_copies, *space.shape)).astype(np.float32)
-            obs, ended = batch.step(actions)
+            obs, ended = batch.step(uniform_random_actions(space, n_copies, rng))
             seen.append(obs[:, dims])
             if ended.any():
                 obs = batch.reset(ended)

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from sb3_hlsl.envs.batch import make_batch_env
+from sb3_hlsl.evaluation.coverage import uniform_random_actions
 
 __all__ = [
     "DEFAULT_SAMPLING_BUDGET_S",
@@ -65,11 +66,7 @@ def measure_env_speed(env: Any, n_copies: int = 256, seconds: float = 3.0, seed:
         batch.reset()
         steps, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
-            if hasattr(space, "n"):
-                actions = rng.integers(0, int(space.n), size=n_copies)  # type: ignore[attr-defined]
-            else:
-                actions = rng.uniform(space.low, space.high, size=(n_copies, *space.shape)).astype(np.float32)
-            _, ended = batch.step(actions)
+            _, ended = batch.step(uniform_random_actions(space, n_copies, rng))
             steps += n_copies
             if ended.any():
                 batch.reset(ended)
