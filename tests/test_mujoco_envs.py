@@ -78,6 +78,10 @@ def test_masks_frozen_ends_and_resets() -> None:
     first = np.array([True, False, False, False])
     fresh = batch.reset(first)
     assert fresh[0, 1] > 1.2 and not batch.step(np.zeros((4, 3), np.float32), first)[1][0]
+    with pytest.raises(ValueError, match="bool"):  # an int mask would index copies, not select them
+        batch.step(np.zeros((4, 3), np.float32), np.ones(4, dtype=int))
+    with pytest.raises(ValueError, match=r"mask must have shape \(4,\)"):
+        batch.reset(np.ones(3, dtype=bool))
     with pytest.raises(NotImplementedError, match="no state access"):
         batch.get_state()
     with pytest.raises(NotImplementedError, match="no state access"):

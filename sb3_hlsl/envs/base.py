@@ -38,7 +38,24 @@ from gymnasium import spaces
 
 from sb3_hlsl.envs.descriptor import EnvDescriptor
 
-__all__ = ["BatchEnv", "BatchEnvFactory"]
+__all__ = ["BatchEnv", "BatchEnvFactory", "check_mask"]
+
+
+
+def check_mask(mask: np.ndarray | None, num_envs: int) -> np.ndarray | None:
+    """Validate a ``mask`` argument of the interface: None, or a bool array ``(num_envs,)``.
+
+    Every ``BatchEnv`` refuses an int or wrongly sized mask the same way: an int array would index
+    copies instead of selecting them, and NumPy would broadcast a short one silently.
+    """
+    if mask is None:
+        return None
+    m = np.asarray(mask)
+    if m.dtype != np.bool_:
+        raise ValueError(f"mask must be a bool array of shape ({num_envs},), got dtype {m.dtype}")
+    if m.shape != (num_envs,):
+        raise ValueError(f"mask must have shape ({num_envs},) (one flag per copy), got {m.shape}")
+    return m
 
 
 @runtime_checkable

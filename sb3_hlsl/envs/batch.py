@@ -23,7 +23,7 @@ from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from gymnasium.envs.classic_control.continuous_mountain_car import Continuous_MountainCarEnv
 from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
-from sb3_hlsl.envs.base import BatchEnv
+from sb3_hlsl.envs.base import BatchEnv, check_mask
 from sb3_hlsl.envs.cartpole_mod import BatchCartPoleMod, CartPoleModEnv
 from sb3_hlsl.envs.continuous_batch import check_box_actions
 from sb3_hlsl.envs.descriptor import EnvDescriptor, EnvFactory, env_descriptor
@@ -180,14 +180,8 @@ class GymBatchEnv:
 
     # ------------------------------------------------------------------ validation
     def _check_mask(self, mask: np.ndarray | None) -> np.ndarray:
-        if mask is None:
-            return np.ones(self.num_envs, dtype=bool)
-        m = np.asarray(mask)
-        if m.dtype != np.bool_:
-            raise ValueError(f"mask must be a bool array of shape ({self.num_envs},), got dtype {m.dtype}")
-        if m.shape != (self.num_envs,):
-            raise ValueError(f"mask must have shape ({self.num_envs},) (one flag per copy), got {m.shape}")
-        return m
+        m = check_mask(mask, self.num_envs)
+        return np.ones(self.num_envs, dtype=bool) if m is None else m
 
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
         if isinstance(self.action_space, spaces.Box):

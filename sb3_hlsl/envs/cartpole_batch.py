@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_hlsl.envs.base import check_mask
 from sb3_hlsl.envs.cartpole_env import CartPoleModEnv
 from sb3_hlsl.envs.cartpole_physics import (
     RESET_BOUND,
@@ -121,14 +122,7 @@ class BatchCartPoleMod:
 
     # ------------------------------------------------------------------ validation
     def _check_mask(self, mask: np.ndarray | None) -> np.ndarray | None:
-        if mask is None:
-            return None
-        m = np.asarray(mask)
-        if m.dtype != np.bool_:
-            raise ValueError(f"mask must be a bool array of shape ({self.num_envs},), got dtype {m.dtype}")
-        if m.shape != (self.num_envs,):
-            raise ValueError(f"mask must have shape ({self.num_envs},) (one flag per copy), got {m.shape}")
-        return m
+        return check_mask(mask, self.num_envs)
 
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
         a = np.asarray(actions)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from sb3_hlsl.envs.base import check_mask
 from sb3_hlsl.envs.descriptor import EnvDescriptor
 
 __all__ = ["NEP50", "ContinuousBatchEnv", "check_box_actions"]
@@ -119,14 +120,7 @@ class ContinuousBatchEnv:
 
     # ------------------------------------------------------------------ validation
     def _check_mask(self, mask: np.ndarray | None) -> np.ndarray | None:
-        if mask is None:
-            return None
-        m = np.asarray(mask)
-        if m.dtype != np.bool_:
-            raise ValueError(f"mask must be a bool array of shape ({self.num_envs},), got dtype {m.dtype}")
-        if m.shape != (self.num_envs,):
-            raise ValueError(f"mask must have shape ({self.num_envs},) (one flag per copy), got {m.shape}")
-        return m
+        return check_mask(mask, self.num_envs)
 
     def _check_states(self, states: np.ndarray) -> np.ndarray:
         s = np.asarray(states)

@@ -39,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_hlsl.envs.base import check_mask
 from sb3_hlsl.envs.continuous_batch import check_box_actions
 from sb3_hlsl.envs.descriptor import EnvDescriptor
 
@@ -172,12 +173,8 @@ class EnvpoolBatchEnv:
         )
 
     def _check_mask(self, mask: np.ndarray | None) -> np.ndarray:
-        if mask is None:
-            return np.ones(self.num_envs, dtype=bool)
-        m = np.asarray(mask)
-        if m.dtype != np.bool_ or m.shape != (self.num_envs,):
-            raise ValueError(f"mask must be a bool array of shape ({self.num_envs},), got {m.dtype} {m.shape}")
-        return m
+        m = check_mask(mask, self.num_envs)
+        return np.ones(self.num_envs, dtype=bool) if m is None else m
 
     # ------------------------------------------------------------------ BatchEnv interface
     def seed(self, seed: int | None) -> None:
