@@ -187,7 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--steps", type=_positive, default=None,
                         help="steps to run (default: the level's horizon, at least 2 s of video)")
     render.add_argument("--fps", type=_positive, default=50, help="frames per second (default 50, real time)")
-    render.add_argument("--env", default=None, help="env to render in (default CartPole-mod-eval)")
+    render.add_argument("--env", default=None,
+                        help="env to render in (default: CartPole-mod-eval for CartPole-mod models, else the "
+                        "model's own env)")
     render.add_argument("--seed", type=int, default=0, help="reset seed (default 0)")
     render.set_defaults(handler=_cmd_render)
     return parser
@@ -431,12 +433,12 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _cmd_render(args: argparse.Namespace) -> int:
     from gymnasium.error import DependencyNotInstalled
 
-    from sb3_hlsl.evaluation.video import EVAL_ENV_ID, default_steps, skill_video
+    from sb3_hlsl.evaluation.video import default_steps, skill_video, video_env_id
 
     path = _resolve_model(args.model)
-    env_id = args.env or EVAL_ENV_ID
-    _check_env_id(env_id)
     model = _load_model(path)
+    env_id = args.env or video_env_id(_model_run_info(path).get("env") or getattr(model, "train_env_id", None))
+    _check_env_id(env_id)
     _check_env_fits(model, env_id)
     level = args.level if args.level is not None else model.n_levels
     _check_level(model, level, path)

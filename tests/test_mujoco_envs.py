@@ -169,3 +169,65 @@ def test_the_trainer_serves_smaller_batches_from_the_first_copies_of_a_pool() ->
     pools = [e for e in model.trainer._envs.values() if isinstance(e, EnvpoolBatchEnv)]
     prefixes = [e for e in model.trainer._envs.values() if isinstance(e, BatchPrefix)]
     assert prefixes and len(pools) < len(model.trainer._envs)
+
+
+def _can_render_mujoco() -> bool:
+    """An off-screen OpenGL context can be made here (EGL, or whatever MUJOCO_GL names)."""
+    import importlib.util
+    import os
+
+    if importlib.util.find_spec("imageio_ffmpeg") is None or importlib.util.find_spec("PIL") is None:
+        return False
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        env = gym.make("Hopper-v5", render_mode="rgb_array", width=16, height=16)
+        env.reset(seed=0)
+        ok = env.render().shape == (16, 16, 3)
+        env.close()
+        return ok
+    except Exception:
+        return False
+
+
+def test_a_mujoco_skill_video_draws_a_hopper_per_tile(tmp_path) -> None:
+    """Videos replay recorded observations with set_state(qpos, qvel): no env state access needed."""
+    if not _can_render_mujoco():
+        pytest.skip("no off-screen OpenGL here (MUJOCO_GL=egl or osmesa), or the extra's imageio-ffmpeg/Pillow")
+    from PIL import Image
+
+    from sb3_hlsl.evaluation.video import GAP, LABEL_HEIGHT, MUJOCO_TILE, skill_video, video_env_id
+
+    assert video_env_id("sb3_hlsl/Hopper-v5") == "sb3_hlsl/Hopper-v5" and video_env_id("CartPole-mod") != "CartPole-mod"
+    model = tiny_model("sb3_hlsl/Hopper-v5")
+    result = skill_video(model.hierarchy, 1, tmp_path / "hopper.mp4", env_id="sb3_hlsl/Hopper-v5",
+                         points_per_dim=2, steps=6, fps=25)
+    assert result.n_frames == 7 and result.video.stat().st_size > 1000
+    with Image.open(result.frame) as png:
+        frame = np.asarray(png.convert("RGB")).astype(int)
+    assert result.size == (2 * MUJOCO_TILE + 3 * GAP, 2 * (MUJOCO_TILE + LABEL_HEIGHT) + 3 * GAP)
+    for r in range(2):
+        for c in range(2):
+            x0, y0 = GAP + c * (MUJOCO_TILE + GAP), GAP + r * (MUJOCO_TILE + LABEL_HEIGHT + GAP) + LABEL_HEIGHT
+            tile = frame[y0 : y0 + MUJOCO_TILE, x0 : x0 + MUJOCO_TILE]
+            # the hopper is orange (red well above blue), in the middle: the camera follows its torso;
+            # the checkered floor and the sky have no such pixels
+            orange = (tile[..., 0] - tile[..., 2] > 80) & (tile[..., 1] > 60)
+            third = MUJOCO_TILE // 3
+            middle, sides = orange[:, third:-third].sum(), orange.sum() - orange[:, third:-third].sum()
+            assert middle > 100 and sides < 0.2 * middle, f"no hopper in the middle of tile ({r}, {c})"
+    with pytest.raises(ValueError, match="sb3_hlsl/Hopper-v5"):  # Hopper-v5 does not observe x
+        skill_video(model.hierarchy, 1, tmp_path / "no.mp4", env_id="Hopper-v5", points_per_dim=2, steps=6)
+
+
+def test_the_render_command_draws_a_mujoco_model_in_its_own_env(tmp_path, capsys) -> None:
+    if not _can_render_mujoco():
+        pytest.skip("no off-screen OpenGL here (MUJOCO_GL=egl or osmesa), or the extra's imageio-ffmpeg/Pillow")
+    from sb3_hlsl.cli import main
+
+    tiny_model("sb3_hlsl/Hopper-v5").save(tmp_path / "model.zip")
+    video = tmp_path / "skills.mp4"
+    code = main(["render", str(tmp_path / "model.zip"), "--level", "1", "--grid", "2", "--steps", "4",
+                 "--out", str(video)])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert "in sb3_hlsl/Hopper-v5" in out.out and video.stat().st_size > 1000  # not CartPole-mod-eval

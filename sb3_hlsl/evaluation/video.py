@@ -12,6 +12,12 @@ The renderer keeps the camera on the cart, and the evaluation env draws a small 
 view, so each tile is the central band of the frame around the cart (track, cart, pole, tick
 labels) at full resolution instead of a shrunken full frame, where the cart would be a few pixels.
 
+Gymnasium's MuJoCo envs render the same way when their observation holds the whole ``qpos``
+(the ``sb3_hlsl/<Env>-v5`` ids, which observe the torso's x): each frame is ``set_state(qpos,
+qvel)`` of a recorded observation, rendered small (:data:`MUJOCO_TILE` pixels) with the env's own
+camera, which follows the torso. So a MuJoCo model trained on envpool, which cannot report states,
+still gets its videos: the observations are the states that matter for a picture.
+
 Frames are streamed to ffmpeg one at a time through imageio-ffmpeg's ``write_frames`` (a 490-step
 level-3 video of 25 tiles would be over a gigabyte held in memory as a clip). imageio-ffmpeg ships
 its own ffmpeg binary, so no system ffmpeg is needed, and unlike moviepy it has no 1.x / 2.x API
@@ -37,7 +43,9 @@ from sb3_hlsl.evaluation.atlas import _panel_position, atlas_grid, save_png
 from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.sampling.rollout import rollout
 
-__all__ = ["DEFAULT_VIDEO_POINTS", "EVAL_ENV_ID", "VideoResult", "default_steps", "skill_video", "tile_crop"]
+__all__ = [
+    "DEFAULT_VIDEO_POINTS", "EVAL_ENV_ID", "VideoResult", "default_steps", "skill_video", "tile_crop", "video_env_id",
+]
 
 #: skills per latent dimension in a video (5 x 5 = 25 tiles)
 DEFAULT_VIDEO_POINTS = 5
@@ -49,6 +57,65 @@ GAP = 4
 #: fraction of the frame kept per tile: (left, top, right, bottom); the cart is always at the centre
 TILE_CROP = (0.3, 0.58, 0.7, 0.86)
 _INSTALL_HINT = 'install it with `pip install "sb3-hlsl[extra]"`'
+#: side of a MuJoCo tile in pixels (rendered at that size; the camera already follows the torso)
+MUJOCO_TILE = 192
+
+
+def video_env_id(train_env_id: str | None) -> str:
+    """The env a model's videos are rendered in: ``CartPole-mod-eval`` for the CartPole-mod family
+    (a wide track, so skills show how they drive), the training env itself for any other env."""
+    if train_env_id is None or train_env_id.split("/")[-1].startswith("CartPole-mod"):
+        return EVAL_ENV_ID
+    return train_env_id
+
+
+@dataclass
+class _Stage:
+    """A render env that can be put at a recorded observation: ``put(obs)`` then ``render()``.
+
+    :param env: the Gymnasium env (``rgb_array``); closed by the caller.
+    :param put: puts the env at one recorded observation row (float64).
+    :param crop: the part of each frame a tile shows.
+    """
+
+    env: gym.Env
+    put: Any
+    crop: tuple[float, float, float, float]
+
+
+def _stage(env_id: str) -> _Stage:
+    """The render env of ``env_id``, or a clear error saying why its skills cannot be drawn."""
+    try:
+        probe_env = gym.make(env_id)
+    except gym.error.Error as err:
+        raise ValueError(f"{env_id} cannot be rendered: {err}") from err
+    base: Any = probe_env.unwrapped
+    is_mujoco = hasattr(base, "model") and hasattr(base, "data") and hasattr(base, "frame_skip")
+    probe_env.close()
+    if is_mujoco:
+        if getattr(base, "_exclude_current_positions_from_observation", True):
+            name = env_id.split("/")[-1]
+            raise ValueError(
+                f"{env_id} does not observe the torso's position, so a recorded observation does not say "
+                f"where to draw it; render the id that does, sb3_hlsl/{name} (`--env sb3_hlsl/{name}`)"
+            )
+        if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+            # Headless: Gymnasium would try GLFW first, which needs a display, and fail on the first
+            # frame; EGL renders off-screen (on a GPU, or in software through Mesa).
+            os.environ["MUJOCO_GL"] = "egl"
+        env = gym.make(env_id, render_mode="rgb_array", width=MUJOCO_TILE, height=MUJOCO_TILE)
+        mj: Any = env.unwrapped
+        nq, nv = mj.model.nq, mj.model.nv
+
+        def put(obs: np.ndarray) -> None:  # obs = (qpos, qvel, ...): the velocity only matters for physics
+            mj.set_state(obs[:nq], obs[nq : nq + nv])
+
+        return _Stage(env=env, put=put, crop=(0.0, 0.0, 1.0, 1.0))
+    env = gym.make(env_id, render_mode="rgb_array")
+    if not callable(getattr(env.unwrapped, "set_state", None)):
+        env.close()
+        raise ValueError(f"{env_id} cannot be rendered from recorded states (its env has no set_state)")
+    return _Stage(env=env, put=env.unwrapped.set_state, crop=TILE_CROP)
 
 
 @dataclass(frozen=True)
@@ -178,9 +245,12 @@ def skill_video(
     imageio_ffmpeg = _require_writer()
     image_mod, draw_mod, font_mod = _pil()
 
+    stage = _stage(env_id)  # before the rollout: an env that cannot be drawn fails at once
+    stage.env.close()  # reopened for the frames (a MuJoCo renderer holds a GL context)
     skills, layout = atlas_grid(points_per_dim, hierarchy.latent_dim)
     n = skills.shape[0]
     batch_env = make_batch_env(env_id, n, seed)
+    position = batch_env.hlsl_descriptor.position_dim  # the observation dim the label reads x from
     try:
         codes = torch.from_numpy(skills)
         if level == 1:
@@ -192,7 +262,10 @@ def skill_video(
         batch_env.close()
     obs = batch.observations.numpy()[:, :steps].astype(np.float64)  # (N, steps, S)
     lengths = np.minimum(batch.lengths.numpy(), steps)
-    final = np.asarray(batch.final_states, dtype=np.float64)  # (N, S): where each copy stopped
+    # (N, D): the observation where each copy stopped (the frames replay observations, not env states,
+    # which for MuJoCo hold more than a picture needs and which envpool cannot report)
+    final = np.asarray(batch.final_observations if batch.final_observations is not None else batch.final_states,
+                       dtype=np.float64)
     # Frame t shows the state before step t; frame `steps` the state after the last one.
     # A copy that ended at length L shows its final (terminal) state from frame L on.
     states = np.concatenate([obs, obs[:, -1:]], axis=1)  # (N, steps + 1, S)
@@ -205,17 +278,20 @@ def skill_video(
     at_limit = limit is not None and steps >= limit
     fell = batch.terminated.numpy() & ((raw_lengths < steps) | ((raw_lengths == steps) & (not at_limit)))
 
-    render_env = gym.make(env_id, render_mode="rgb_array")
-    base: Any = render_env.unwrapped
-    if not callable(getattr(base, "set_state", None)):
-        render_env.close()
-        raise ValueError(f"{env_id} cannot be rendered from recorded states (its env has no set_state)")
+    stage = _stage(env_id)
+    render_env, base = stage.env, stage.env.unwrapped
     try:
         render_env.reset(seed=seed)
-        probe = base.render()
+        try:
+            probe = base.render()
+        except Exception as err:  # MuJoCo's FatalError / RuntimeError when no OpenGL backend works
+            raise ValueError(
+                f"{env_id} could not render a frame ({type(err).__name__}: {err}); for MuJoCo, set MUJOCO_GL to "
+                "egl or osmesa (and install the matching library)"
+            ) from err
         if not isinstance(probe, np.ndarray) or probe.ndim != 3:
             raise ValueError(f"{env_id} did not return an rgb_array frame")
-        rows_sl, cols_sl = tile_crop(probe.shape)
+        rows_sl, cols_sl = tile_crop(probe.shape, stage.crop)
         tile_h = rows_sl.stop - rows_sl.start
         tile_w = cols_sl.stop - cols_sl.start
         n_rows, n_cols = layout
@@ -241,7 +317,7 @@ def skill_video(
                     frozen = t > lengths[i]
                     if frozen and tiles[i] is not None:
                         continue  # fallen: keep the final frame
-                    base.set_state(states[i, t])
+                    stage.put(states[i, t])
                     frame = base.render()
                     tile = np.asarray(frame)[rows_sl, cols_sl]
                     if fell[i] and t >= lengths[i]:
@@ -262,8 +338,8 @@ def skill_video(
                         status = f"fell at step {int(lengths[i])}"
                     else:
                         status = f"up all {steps} steps" if made_it else f"step {t}"
-                    x_now = float(states[i, t, 0])
-                    draw.text((x0 + 4, y0 + 18), f"{status}   x = {x_now:+.2f} m",
+                    where = "" if position is None else f"   x = {float(states[i, t, position]):+.2f} m"
+                    draw.text((x0 + 4, y0 + 18), f"{status}{where}",
                               fill=(170, 20, 20) if down else (60, 60, 60), font=small)
                 frame_rgb = np.ascontiguousarray(np.asarray(image))
                 writer.send(frame_rgb)
