@@ -41,7 +41,7 @@ def level_selection(model: HLSL, env_id: str, level: int, seed: int) -> dict[str
     hierarchy = model.hierarchy
     settings = model.trainer.settings
     grid = torch.from_numpy(latent_grid(settings.grid_points_per_dim, hierarchy.latent_dim))  # (400, latent)
-    env = make_batch_env(env_id, len(grid), seed)
+    env = make_batch_env(env_id, len(grid), seed, time_limit=False)  # as training: no episode cap
     try:
         batch, _ = rollout(hierarchy, level, grid, env)
     finally:
