@@ -41,7 +41,6 @@ from sb3_hlsl.envs.descriptor import EnvDescriptor
 __all__ = ["BatchEnv", "BatchEnvFactory", "check_mask"]
 
 
-
 def check_mask(mask: np.ndarray | None, num_envs: int) -> np.ndarray | None:
     """Validate a ``mask`` argument of the interface: None, or a bool array ``(num_envs,)``.
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import os
 import pathlib
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,7 +79,7 @@ class _Stage:
     """
 
     env: gym.Env
-    put: Any
+    put: Callable[[np.ndarray], None]
     crop: tuple[float, float, float, float]
 
 
@@ -246,41 +246,39 @@ def skill_video(
     image_mod, draw_mod, font_mod = _pil()
 
     stage = _stage(env_id)  # before the rollout: an env that cannot be drawn fails at once
-    stage.env.close()  # reopened for the frames (a MuJoCo renderer holds a GL context)
-    skills, layout = atlas_grid(points_per_dim, hierarchy.latent_dim)
-    n = skills.shape[0]
-    batch_env = make_batch_env(env_id, n, seed)
-    position = batch_env.hlsl_descriptor.position_dim  # the observation dim the label reads x from
-    try:
-        codes = torch.from_numpy(skills)
-        if level == 1:
-            batch, _ = rollout(hierarchy, 1, codes, batch_env, n_steps=steps)
-        else:
-            top_steps = math.ceil(steps / hierarchy.sub_skill_period(level))
-            batch, _ = rollout(hierarchy, level, codes, batch_env, n_top_steps=top_steps)
-    finally:
-        batch_env.close()
-    obs = batch.observations.numpy()[:, :steps].astype(np.float64)  # (N, steps, S)
-    lengths = np.minimum(batch.lengths.numpy(), steps)
-    # (N, D): the observation where each copy stopped (the frames replay observations, not env states,
-    # which for MuJoCo hold more than a picture needs and which envpool cannot report)
-    final = np.asarray(batch.final_observations if batch.final_observations is not None else batch.final_states,
-                       dtype=np.float64)
-    # Frame t shows the state before step t; frame `steps` the state after the last one.
-    # A copy that ended at length L shows its final (terminal) state from frame L on.
-    states = np.concatenate([obs, obs[:, -1:]], axis=1)  # (N, steps + 1, S)
-    t_idx = np.arange(steps + 1)[None, :]
-    ended = t_idx >= lengths[:, None]
-    states[ended] = np.broadcast_to(final[:, None, :], states.shape)[ended]
-    # Ended within the video; an end exactly at the time limit is a truncation, not a fall.
-    raw_lengths = batch.lengths.numpy()
-    assert batch.terminated is not None
-    at_limit = limit is not None and steps >= limit
-    fell = batch.terminated.numpy() & ((raw_lengths < steps) | ((raw_lengths == steps) & (not at_limit)))
-
-    stage = _stage(env_id)
     render_env, base = stage.env, stage.env.unwrapped
     try:
+        skills, layout = atlas_grid(points_per_dim, hierarchy.latent_dim)
+        n = skills.shape[0]
+        batch_env = make_batch_env(env_id, n, seed)
+        position = batch_env.hlsl_descriptor.position_dim  # the observation dim the label reads x from
+        try:
+            codes = torch.from_numpy(skills)
+            if level == 1:
+                batch, _ = rollout(hierarchy, 1, codes, batch_env, n_steps=steps)
+            else:
+                top_steps = math.ceil(steps / hierarchy.sub_skill_period(level))
+                batch, _ = rollout(hierarchy, level, codes, batch_env, n_top_steps=top_steps)
+        finally:
+            batch_env.close()
+        obs = batch.observations.numpy()[:, :steps].astype(np.float64)  # (N, steps, S)
+        lengths = np.minimum(batch.lengths.numpy(), steps)
+        # (N, D): the observation where each copy stopped (the frames replay observations, not env states,
+        # which for MuJoCo hold more than a picture needs and which envpool cannot report)
+        final = np.asarray(batch.final_observations if batch.final_observations is not None else batch.final_states,
+                           dtype=np.float64)
+        # Frame t shows the state before step t; frame `steps` the state after the last one.
+        # A copy that ended at length L shows its final (terminal) state from frame L on.
+        states = np.concatenate([obs, obs[:, -1:]], axis=1)  # (N, steps + 1, S)
+        t_idx = np.arange(steps + 1)[None, :]
+        ended = t_idx >= lengths[:, None]
+        states[ended] = np.broadcast_to(final[:, None, :], states.shape)[ended]
+        # Ended within the video; an end exactly at the time limit is a truncation, not a fall.
+        raw_lengths = batch.lengths.numpy()
+        assert batch.terminated is not None
+        at_limit = limit is not None and steps >= limit
+        fell = batch.terminated.numpy() & ((raw_lengths < steps) | ((raw_lengths == steps) & (not at_limit)))
+
         render_env.reset(seed=seed)
         try:
             probe = base.render()
