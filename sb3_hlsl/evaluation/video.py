@@ -112,10 +112,11 @@ def _stage(env_id: str) -> _Stage:
 
         return _Stage(env=env, put=put, crop=(0.0, 0.0, 1.0, 1.0))
     env = gym.make(env_id, render_mode="rgb_array")
-    if not callable(getattr(env.unwrapped, "set_state", None)):
+    inner: Any = env.unwrapped  # set_state is this project's env API, not Gymnasium's
+    if not callable(getattr(inner, "set_state", None)):
         env.close()
         raise ValueError(f"{env_id} cannot be rendered from recorded states (its env has no set_state)")
-    return _Stage(env=env, put=env.unwrapped.set_state, crop=TILE_CROP)
+    return _Stage(env=env, put=inner.set_state, crop=TILE_CROP)
 
 
 @dataclass(frozen=True)
