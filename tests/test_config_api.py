@@ -145,7 +145,7 @@ PAPER_SETTINGS = {
     "grad_clip_norm": 500.0, "primitive_random_sequences": 240, "primitive_rounds": 20, "primitive_block": 5,
     "bootstrap_buffer": 600, "bootstrap_level2_share": 0.4, "repulsion_prob": 0.5, "logistic_epochs_primitive": 5,
     "bootstrap_initial_epochs": 5, "logistic_epochs_level": 8, "argmax_percentile": 50.0, "warm_percentile": 80.0,
-    "length_floor_ratio": 5 / 7, "selection_warmup_top_steps": 3, "warmup_top_steps": (4, 7),
+    "length_ties": None, "length_floor_ratio": 5 / 7, "selection_warmup_top_steps": 3, "warmup_top_steps": (4, 7),
     "fix_mask_padding": True, "fix_cap_edge_flips": True, "fix_full_grid_draws": True,
     "fix_random_bootstrap_split": True, "skip_discarded_sampling": True,
 }
@@ -173,6 +173,8 @@ def test_defaults_are_the_papers_values_and_every_flat_keyword_reaches_its_field
             value = _other_value(default)
             if name == "n_levels":
                 value = 2
+            if name == "length_ties":
+                value = "split"
             model = HLSL("CartPole-mod", _init_setup_model=False, **{name: value})
             expected = {**PAPER_HIERARCHY, **PAPER_SETTINGS, name: value}
             got = {**model.hierarchy_kwargs, **model.settings_kwargs}

@@ -12,7 +12,9 @@ import pytest
 import torch
 
 from sb3_hlsl.model.config import HierarchyConfig
-from sb3_hlsl.sampling.filtering import argmax_share_cap, percentile_filter, ratio_rule
+from sb3_hlsl.sampling.data import TrajectoryBatch
+from sb3_hlsl.sampling.filtering import argmax_share_cap, filter_level_sets, percentile_filter, ratio_rule, split_ties
+from sb3_hlsl.sampling.level_sets import SetLayout
 from sb3_hlsl.sampling.repulsion import (
     REPULSION_RANKS,
     bootstrap_positions,
@@ -313,6 +315,65 @@ def test_percentile_filter():
     res = percentile_filter(lengths, 80)  # position 3.2 -> 30 + 0.2 * 10 = 32
     assert math.isclose(res.cutoff, 32.0)
     np.testing.assert_array_equal(res.argmax_keep, [4])
+
+
+def test_split_ties_orders_only_equal_lengths_so_a_median_cut_keeps_half():
+    rng = np.random.default_rng(0)
+    lengths = np.array([10, 20, 30, 30, 30, 40])
+    assert len(percentile_filter(lengths, 50).argmax_keep) == 4  # ">=" the median keeps every 30
+    split = split_ties(lengths, rng)
+    np.testing.assert_array_equal(np.floor(split), lengths)  # never reorders different lengths
+    kept = percentile_filter(split, 50).argmax_keep
+    assert 5 in kept and len(kept) == 3 and len(set(kept) & {2, 3, 4}) == 2  # the top half: two of the 30s
+    # No early ends (every trajectory lasts the horizon): ">=" keeps all, split keeps the top half.
+    tied = np.full(400, 70)
+    assert len(percentile_filter(tied, 50).argmax_keep) == 400
+    assert len(percentile_filter(split_ties(tied, rng), 50).argmax_keep) == 200
+    with pytest.raises(ValueError, match="whole step counts"):
+        split_ties(np.array([1.5, 2.0]), rng)
+
+
+def _tied_level_batch(n: int, n_variants: int, n_rep: int, length: int) -> tuple[TrajectoryBatch, SetLayout]:
+    layout = SetLayout(n_variants, n_rep)
+    rows = n * n_variants * layout.sets_per_variant
+    return TrajectoryBatch(
+        observations=torch.zeros(rows, length, 2), actions=torch.zeros(rows, length, 1),
+        probs=torch.zeros(rows, length, 1), lengths=torch.full((rows,), length), level=2,
+        source=torch.arange(n_variants * layout.sets_per_variant).repeat_interleave(n),
+    ), layout
+
+
+@pytest.mark.parametrize("ratio", [False, True])
+def test_split_ties_halves_a_level_iteration_without_early_ends_and_keep_draws_nothing(ratio: bool):
+    n_rep = 3 if ratio else 0
+    batch, layout = _tied_level_batch(40, 2, n_rep, 70)
+    rng = np.random.default_rng(1)
+    state = rng.bit_generator.state
+    kept_all, _ = filter_level_sets(batch, layout, ratio, 70, 50, 80, ties="keep", rng=rng)
+    assert len(kept_all.lengths) == len(batch.lengths)  # the reference keeps every tie
+    assert rng.bit_generator.state == state  # and draws nothing: Discrete runs stay bit-identical
+    kept, info = filter_level_sets(batch, layout, ratio, 70, 50, 80, ties="split", rng=rng)
+    src = kept.source.numpy()
+    per_set = np.bincount(src, minlength=2 * layout.sets_per_variant)
+    # from reset: the top half of the argmax set, and about half of each repulsion set (cut at the
+    # argmax median); the warm-up variant's 80th percentile is capped by that median: about half
+    assert per_set[0] == 20
+    assert 12 <= per_set[layout.sets_per_variant] <= 28
+    if ratio:
+        assert 30 <= per_set[1:layout.sets_per_variant].sum() <= 90
+    assert info["argmax_median_length"] == 70.0 and info["kept_mean_length"] == 70.0  # raw lengths in the logs
+    with pytest.raises(ValueError, match="needs an rng"):
+        filter_level_sets(batch, layout, ratio, 70, 50, 80, ties="split")
+    with pytest.raises(ValueError, match="ties must be one of"):
+        filter_level_sets(batch, layout, ratio, 70, 50, 80, ties="half")  # type: ignore[arg-type]
+
+
+def test_length_ties_default_splits_for_box_actions_and_keeps_for_discrete():
+    assert TrainSettings().resolved_length_ties(continuous=True) == "split"
+    assert TrainSettings().resolved_length_ties(continuous=False) == "keep"
+    assert TrainSettings(length_ties="keep").resolved_length_ties(continuous=True) == "keep"
+    with pytest.raises(ValueError, match="length_ties must be None, 'keep' or 'split'"):
+        TrainSettings(length_ties="half")  # type: ignore[arg-type]
 
 
 # --------------------------------------------------------------------------------------------

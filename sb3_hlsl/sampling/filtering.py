@@ -14,13 +14,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from sb3_hlsl.sampling.data import TrajectoryBatch
 from sb3_hlsl.sampling.level_sets import SetLayout
 
-__all__ = ["FilterResult", "argmax_share_cap", "filter_level_sets", "percentile_filter", "ratio_rule"]
+__all__ = [
+    "LENGTH_TIES", "FilterResult", "LengthTies", "argmax_share_cap", "filter_level_sets", "percentile_filter",
+    "ratio_rule", "split_ties",
+]
+
+#: how a length filter treats trajectories whose length equals the cutoff (TrainSettings.length_ties)
+LengthTies = Literal["keep", "split"]
+LENGTH_TIES: tuple[LengthTies, ...] = ("keep", "split")
 
 # Tolerance for floor(r_max * n): r_max = 0.9 is not exact in binary, so e.g. 0.9 * n could land a
 # hair below an integer; the rule is meant in exact arithmetic.
@@ -59,6 +67,21 @@ def argmax_share_cap(ratio: float) -> float:
 
 def _as_lengths(lengths: np.ndarray) -> np.ndarray:
     return np.asarray(lengths, dtype=np.float64).reshape(-1)
+
+
+def split_ties(lengths: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Lengths with their ties broken at random: each plus its own uniform draw in [0, 1).
+
+    Lengths are whole step counts, so the added fraction never reorders two different lengths; it
+    only orders equal ones. A percentile cut of the result keeps the share the percentile names
+    (the paper's "top half by length"), where the reference's ``>=`` on the raw lengths keeps every
+    trajectory tied at the cutoff. That matters where lengths tie en masse: in envs with no early
+    ends every trajectory lasts the horizon, and ``>=`` the median keeps them all.
+    """
+    a = _as_lengths(lengths)
+    if np.any(a != np.round(a)):
+        raise ValueError("split_ties needs whole step counts as lengths")
+    return a + rng.random(a.shape)
 
 
 def ratio_rule(
@@ -113,7 +136,8 @@ def percentile_filter(
     """Const-iteration filter: keep argmax trajectories with length >= min(percentile value, cap).
 
     With ``percentile=50`` this is the "top half by length" of the paper; because the test is
-    ``>=`` the median, ties keep more than half (docs/deviations.md, section 4, item 8).
+    ``>=`` the median, ties keep more than half (docs/deviations.md, section 4, item 8), unless
+    they were split first (:func:`split_ties`).
 
     :param lengths: (N,) argmax trajectory lengths (must be non-empty).
     :param percentile: in [0, 100].
@@ -139,14 +163,26 @@ def filter_level_sets(
     horizon: int,
     argmax_percentile: float,
     warm_percentile: float,
+    ties: LengthTies = "keep",
+    rng: np.random.Generator | None = None,
 ) -> tuple[TrajectoryBatch, dict[str, float]]:
     """Per start variant keep the long trajectories of a level >= 2 iteration; the from-reset cutoff caps the others.
 
     Variant 0 (from reset) keeps by ``argmax_percentile``, the warm-up variants by ``warm_percentile``
     capped by variant 0's cutoff. ``ratio``: the argmax/repulsion ratio rule (annealed iterations)
-    instead of the plain percentile. Returns the kept rows and what was kept (for the logs).
+    instead of the plain percentile. ``ties="split"`` breaks length ties at random first
+    (:func:`split_ties`, drawing from ``rng``); ``"keep"``, the reference, keeps every tie at the
+    cutoff and draws nothing. Returns the kept rows and what was kept (for the logs).
     """
-    lengths = batch.lengths.numpy()
+    if ties not in LENGTH_TIES:
+        raise ValueError(f"ties must be one of {LENGTH_TIES}, got {ties!r}")
+    raw_lengths = batch.lengths.numpy()
+    if ties == "split":
+        if rng is None:
+            raise ValueError('ties="split" needs an rng to break the ties with')
+        lengths = split_ties(raw_lengths, rng)
+    else:
+        lengths = raw_lengths
     source = batch.source.numpy()
     keep: list[np.ndarray] = []
     cap: float | None = None
@@ -169,7 +205,7 @@ def filter_level_sets(
         "argmax": float(n_argmax),
         "repulsion": float(n_rep_kept),
         "cutoff": float(cap if cap is not None else 0.0),
-        "argmax_median_length": float(np.median(lengths[argmax_rows])),
-        "kept_mean_length": float(lengths[index].mean()) if len(index) else 0.0,
+        "argmax_median_length": float(np.median(raw_lengths[argmax_rows])),
+        "kept_mean_length": float(raw_lengths[index].mean()) if len(index) else 0.0,
     }
     return batch.select(index), kept

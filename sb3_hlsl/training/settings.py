@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from sb3_hlsl.sampling.filtering import LENGTH_TIES, LengthTies
+
 
 @dataclass(frozen=True)
 class TrainSettings:
@@ -35,6 +37,14 @@ class TrainSettings:
     :param logistic_epochs_level: epochs of the annealed level >= 2 iterations (8).
     :param argmax_percentile: percentile of the from-reset argmax lengths that sets the cutoff (50).
     :param warm_percentile: percentile for warm-up variants, capped by the from-reset cutoff (80).
+    :param length_ties: how the length filters treat trajectories tied at the cutoff. "keep" (the
+        reference code) keeps every length ``>=`` the cutoff, so ties keep more than the percentile
+        says; "split" breaks ties at random first, so a median cut keeps the paper's "top half by
+        length". It matters where lengths tie en masse: with no early ends (Pendulum, Mountain Car)
+        every trajectory lasts the horizon and "keep" trains on all of them. None (the default):
+        "split" for a ``Box`` action space, which has no reference behaviour to stay identical to,
+        and "keep" for ``Discrete`` actions, so CartPole runs are the reference's bit for bit
+        (docs/deviations.md, section 6, item 6).
     :param length_floor_ratio: the length floor of the selection weights is
         min(median, ratio * horizon): 50 of 70 at level 2, 350 of 490 at level 3 (5/7).
     :param selection_warmup_top_steps: top-level periods of the old-model warm-up before a
@@ -70,6 +80,7 @@ class TrainSettings:
     logistic_epochs_level: int = 8
     argmax_percentile: float = 50.0
     warm_percentile: float = 80.0
+    length_ties: LengthTies | None = None
     length_floor_ratio: float = 5.0 / 7.0
     selection_warmup_top_steps: int = 3
     warmup_top_steps: tuple[int, ...] = (4, 7)
@@ -101,6 +112,11 @@ class TrainSettings:
         for name in ("argmax_percentile", "warm_percentile"):
             if not 0.0 <= getattr(self, name) <= 100.0:
                 raise ValueError(f"{name} must be in [0, 100], got {getattr(self, name)!r}")
+        if self.length_ties is not None and self.length_ties not in LENGTH_TIES:
+            raise ValueError(
+                f"length_ties must be None, 'keep' or 'split', got {self.length_ties!r} "
+                "(None: 'split' for Box actions, 'keep' for Discrete)"
+            )
         if not self.warmup_top_steps or any(int(n) < 1 for n in self.warmup_top_steps):
             raise ValueError(f"warmup_top_steps must be positive integers, got {self.warmup_top_steps!r}")
         # A saved model's settings come back from JSON with lists: keep the dataclass hashable.
@@ -108,6 +124,12 @@ class TrainSettings:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def resolved_length_ties(self, continuous: bool) -> LengthTies:
+        """``length_ties`` with None resolved: "split" for continuous (Box) actions, "keep" for discrete."""
+        if self.length_ties is not None:
+            return self.length_ties
+        return "split" if continuous else "keep"
 
     @classmethod
     def with_reference_bugs(cls, **fields: Any) -> TrainSettings:

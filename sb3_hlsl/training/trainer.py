@@ -306,6 +306,7 @@ class HLSLTrainer:
         data, kept = filter_level_sets(
             batch, SetLayout(len(variants), n_rep), annealed and n_rep > 0, self.hierarchy.horizon(level),
             s.argmax_percentile, s.warm_percentile,
+            ties=s.resolved_length_ties(self.hierarchy.continuous), rng=self.rng,
         )
         t_sample = time.perf_counter() - t0
         # 4. Train the level's VAE.
