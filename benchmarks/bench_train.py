@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/bench_train.py --seed 0 --json benchmarks/results/train_seed0.json
     python benchmarks/bench_train.py --schedule quick                 # a smoke run
+    python benchmarks/bench_train.py --env Pendulum-v1 --set length_ties=keep   # one setting changed
     python benchmarks/bench_train.py --seed 0 --lstm reference        # the plain autograd LSTM
 
 It runs exactly what a user runs, ``HLSL("CartPole-mod", seed=s).learn()`` with every default
@@ -96,7 +97,18 @@ def main() -> None:
                         help="add a registered extension with its defaults (repeatable), e.g. composition_guard")
     parser.add_argument("--grid", type=int, default=None,
                         help="grid_points_per_dim (pins the env-scaled grid, whose speed probe is noisy)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                        help="an HLSL keyword (repeatable), the value as JSON or a plain string, e.g. length_ties=keep")
     args = parser.parse_args()
+    overrides: dict[str, Any] = {}
+    for pair in args.sets:
+        key, sep, text = pair.partition("=")
+        if not sep:
+            parser.error(f"--set takes KEY=VALUE, got {pair!r}")
+        try:
+            overrides[key] = json.loads(text)
+        except json.JSONDecodeError:
+            overrides[key] = text
     lstm.set_lstm_backend(args.lstm)
     if args.lstm == "cpp":
         t0 = time.perf_counter()
@@ -113,10 +125,11 @@ def main() -> None:
     if args.grid is not None:
         scaled = {"grid_points_per_dim": args.grid}
     extensions = [{"name": name} for name in args.extension] or None
-    model = HLSL(env, schedule=args.schedule, seed=args.seed, extensions=extensions, **scaled)
+    model = HLSL(env, schedule=args.schedule, seed=args.seed, extensions=extensions, **scaled, **overrides)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
           f"HLSL n_threads {model.n_threads} (torch default {torch.get_num_threads()}), LSTM backend {args.lstm}, "
-          f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}", flush=True)
+          f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}"
+          + (f", settings {overrides}" if overrides else ""), flush=True)
     timer = PhaseTimer()
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(callback=timer)
@@ -148,7 +161,8 @@ def main() -> None:
         model.save(args.save)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "extensions": args.extension,
+            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "settings": overrides,
+                       "extensions": args.extension,
                        "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
                        "threads": model.n_threads,
                        "total_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "env_steps": model.num_timesteps,
