@@ -188,7 +188,8 @@ def table(runs: list[dict[str, Any]], ceiling: float | None, planners: dict[str,
         share = f"{mean / ceiling:.0%}" if ceiling else "-"
         success = np.mean([r["eval_success"] for r in mine])
         secs = np.mean([r["train_seconds"] for r in mine])
-        name = pathlib.Path(model).parent.name if level > 0 else "flat"
+        path = pathlib.Path(model)
+        name = "flat" if level == 0 else (path.parent.name if path.name == "model.zip" else path.stem)
         plan = planners.get(f"{model}|{level}")
         lines.append(f"| {name} | {level} | {len(mine)} | {mean:.0f} [{lo:.0f}, {hi:.0f}] | {share} | "
                      f"{success:.2f} | {'-' if plan is None else f'{plan:.0f}'} | {secs:.0f} |")
