@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import policy_weights, tiny_model
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_hlsl import HLSL, SkillWrapper
 
@@ -78,3 +79,30 @@ def test_the_report_measures_on_the_env_the_model_was_trained_on(pendulum_model:
     assert main(["report", str(tmp_path / "pendulum.zip"), "--no-images", "--grid", "3"]) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["env"] == "Pendulum-v1" and "coverage" not in metrics["level_1"]  # Pendulum has no position
+
+
+class _KeptCounter(BaseCallback):
+    """Per level >= 2 iteration: (argmax rows kept, rows sampled in the argmax sets) from the records."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.kept: list[float] = []
+
+    def _on_step(self) -> bool:
+        record = self.locals["record"]
+        if record.phase.level >= 2:
+            self.kept.append(record.kept["argmax"])
+        return True
+
+
+def test_box_actions_split_length_ties_where_every_rollout_lasts_the_horizon() -> None:
+    """Pendulum never ends early: "keep" (the reference) trains on every argmax trajectory, "split" on the top half."""
+    counts = {}
+    for ties in ("keep", None):  # None: the default, "split" for a Box action space
+        counter = _KeptCounter()
+        model = tiny_model("Pendulum-v1", length_ties=ties).learn(callback=counter)
+        counts[ties] = (counter.kept, model.trainer.gradient_steps)
+    (keep_kept, keep_steps), (split_kept, split_steps) = counts["keep"], counts[None]
+    assert len(keep_kept) == len(split_kept) > 0
+    assert all(s < k for s, k in zip(split_kept, keep_kept, strict=True))
+    assert split_steps < keep_steps
