@@ -33,6 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.model import lstm
+from sb3_hlsl.runs.overrides import OverrideError, add_override_arguments, apply_overrides
 from sb3_hlsl.sampling.selection import latent_grid
 from sb3_hlsl.training.diagnostics import DEFAULT_GRID_POINTS, skill_metrics
 from sb3_hlsl.training.trainer import IterationRecord
@@ -93,22 +94,10 @@ def main() -> None:
     parser.add_argument("--save", type=str, default=None, help="save the trained model to this zip")
     parser.add_argument("--env-scaled", action="store_true",
                         help="size the grid with sb3_hlsl.training.env_scaling.env_scaled_kwargs (for slow envs)")
-    parser.add_argument("--extension", action="append", default=[], metavar="NAME",
-                        help="add a registered extension with its defaults (repeatable), e.g. composition_guard")
     parser.add_argument("--grid", type=int, default=None,
                         help="grid_points_per_dim (pins the env-scaled grid, whose speed probe is noisy)")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
-                        help="an HLSL keyword (repeatable), the value as JSON or a plain string, e.g. length_ties=keep")
+    add_override_arguments(parser)  # --set FIELD=VALUE and --extension NAME, as in `sb3-hlsl train`
     args = parser.parse_args()
-    overrides: dict[str, Any] = {}
-    for pair in args.sets:
-        key, sep, text = pair.partition("=")
-        if not sep:
-            parser.error(f"--set takes KEY=VALUE, got {pair!r}")
-        try:
-            overrides[key] = json.loads(text)
-        except json.JSONDecodeError:
-            overrides[key] = text
     lstm.set_lstm_backend(args.lstm)
     if args.lstm == "cpp":
         t0 = time.perf_counter()
@@ -124,12 +113,15 @@ def main() -> None:
         print(f"env-scaled schedule: {scaled}", flush=True)
     if args.grid is not None:
         scaled = {"grid_points_per_dim": args.grid}
-    extensions = [{"name": name} for name in args.extension] or None
-    model = HLSL(env, schedule=args.schedule, seed=args.seed, extensions=extensions, **scaled, **overrides)
+    try:
+        kwargs = apply_overrides({"schedule": args.schedule, **scaled}, args.overrides, args.extensions)
+    except OverrideError as err:
+        parser.error(str(err))
+    model = HLSL(env, seed=args.seed, **kwargs)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
           f"HLSL n_threads {model.n_threads} (torch default {torch.get_num_threads()}), LSTM backend {args.lstm}, "
           f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}"
-          + (f", settings {overrides}" if overrides else ""), flush=True)
+          + (f", settings {args.overrides}" if args.overrides else ""), flush=True)
     timer = PhaseTimer()
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(callback=timer)
@@ -161,8 +153,8 @@ def main() -> None:
         model.save(args.save)
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "settings": overrides,
-                       "extensions": args.extension,
+            json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "settings": args.overrides,
+                       "extensions": args.extensions,
                        "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
                        "threads": model.n_threads,
                        "total_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "env_steps": model.num_timesteps,
