@@ -135,7 +135,8 @@ def test_extensions_are_saved_with_the_model_and_resume_with_their_state(tmp_pat
     loaded = HLSL.load(tmp_path / "mid.zip", env=gym.make("CartPole-mod"))
     assert loaded.extensions == [SelectionTemperature(4.0), FreeBits(0.5)]
     assert loaded.extensions_config == [{"name": "selection_temperature", "temperature": 4.0, "from_level": 2},
-                                        {"name": "free_bits", "nats": 0.5, "top_level": None}]
+                                        {"name": "free_bits", "nats": 0.5, "top_level": None,
+                                         "bottom_level": 2}]
     model.learn(reset_num_timesteps=False)
     loaded.learn(reset_num_timesteps=False)
     assert_same_weights(policy_weights(loaded), policy_weights(model))  # the resumed run is the same run
@@ -158,7 +159,7 @@ def test_extension_configs_and_their_errors():
     assert extensions_from_config([{"name": "composition_guard"}]) == [CompositionGuard(0.5)]
     with pytest.raises(ExtensionError, match=r"unknown extension 'free_bit' \(did you mean 'free_bits'\?\)"):
         extension_from_dict({"name": "free_bit"})
-    with pytest.raises(ExtensionError, match=r"has no field\(s\) \['share'\]; its fields are \['nats', 'top_level'\]"):
+    with pytest.raises(ExtensionError, match=r"has no field\(s\) \['share'\]; its fields are \['nats', 'top_level', 'bottom_level'\]"):
         extension_from_dict({"name": "free_bits", "share": 1})
     with pytest.raises(ExtensionError, match="free_bits given more than once"):
         HLSL("CartPole-mod", extensions=[FreeBits(1.0), FreeBits(2.0)])

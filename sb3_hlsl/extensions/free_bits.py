@@ -30,13 +30,18 @@ class FreeBits(Extension):
     i.e. where the loss no longer pulls toward the prior.
 
     :param nats: the floor, in nats per latent dimension (> 0).
-    :param top_level: the highest level it applies to (levels 2 .. ``top_level``); None: every level >= 2.
+    :param top_level: the highest level it applies to (levels ``bottom_level`` .. ``top_level``);
+        None: every level from ``bottom_level`` up.
+    :param bottom_level: the lowest level it applies to (>= 2). ``bottom_level=3`` floors the top
+        level's KL alone, leaving level 2 as the paper trains it (issue 23: seed 0's level-3 encoder
+        carried nothing, while free bits at level 2 cost level-3 survival).
     """
 
     name = "free_bits"
 
     nats: float = 1.0
     top_level: int | None = None
+    bottom_level: int = 2
 
     def __post_init__(self) -> None:
         if isinstance(self.nats, bool) or not isinstance(self.nats, int | float) or not self.nats > 0:
@@ -45,9 +50,17 @@ class FreeBits(Extension):
         top = self.top_level
         if top is not None and (isinstance(top, bool) or not isinstance(top, int) or top < 2):
             raise ExtensionError(f"FreeBits.top_level must be None or a level >= 2, got {top!r}")
+        bottom = self.bottom_level
+        if isinstance(bottom, bool) or not isinstance(bottom, int) or bottom < 2:
+            raise ExtensionError(f"FreeBits.bottom_level must be a level >= 2, got {bottom!r}")
+        if top is not None and bottom > top:
+            raise ExtensionError(
+                f"FreeBits applies to no level: bottom_level={bottom} is above top_level={top}; "
+                "set bottom_level <= top_level"
+            )
 
     def loss_shaping(self, level: int, shaping: LossShaping) -> LossShaping:
-        if level < 2 or (self.top_level is not None and level > self.top_level):
+        if level < self.bottom_level or (self.top_level is not None and level > self.top_level):
             return shaping
         return replace(shaping, free_bits=self.nats)
 
