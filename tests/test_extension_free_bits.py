@@ -1,4 +1,4 @@
-"""FreeBits: a per-dimension KL floor at levels bottom_level .. top_level; level 1 and the levels above keep the paper's loss."""
+"""FreeBits: a per-dimension KL floor at levels bottom_level .. top_level; the other levels keep the paper's loss."""
 
 from __future__ import annotations
 

@@ -159,7 +159,8 @@ def test_extension_configs_and_their_errors():
     assert extensions_from_config([{"name": "composition_guard"}]) == [CompositionGuard(0.5)]
     with pytest.raises(ExtensionError, match=r"unknown extension 'free_bit' \(did you mean 'free_bits'\?\)"):
         extension_from_dict({"name": "free_bit"})
-    with pytest.raises(ExtensionError, match=r"has no field\(s\) \['share'\]; its fields are \['nats', 'top_level', 'bottom_level'\]"):
+    fields = r"has no field\(s\) \['share'\]; its fields are \['nats', 'top_level', 'bottom_level'\]"
+    with pytest.raises(ExtensionError, match=fields):
         extension_from_dict({"name": "free_bits", "share": 1})
     with pytest.raises(ExtensionError, match="free_bits given more than once"):
         HLSL("CartPole-mod", extensions=[FreeBits(1.0), FreeBits(2.0)])

@@ -20,6 +20,7 @@ from sb3_hlsl.extensions.beta_target import BetaTarget
 from sb3_hlsl.extensions.composition_guard import CompositionGuard
 from sb3_hlsl.extensions.free_bits import FreeBits
 from sb3_hlsl.extensions.legacy import REMOVED_SETTINGS, split_legacy_settings
+from sb3_hlsl.extensions.level_restart import LevelRestart
 from sb3_hlsl.extensions.warm_start import WarmStart
 
 __all__ = [
@@ -30,6 +31,7 @@ __all__ = [
     "Extension",
     "ExtensionError",
     "FreeBits",
+    "LevelRestart",
     "WarmStart",
     "extension_from_dict",
     "extensions_from_config",

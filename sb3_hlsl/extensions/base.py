@@ -14,7 +14,9 @@ Points, in the order an iteration meets them:
 - :meth:`Extension.guards` / :meth:`Extension.accept`: an extension that guards a phase gets
   the finished iteration and may reject it; the trainer then undoes it (the trained level's
   weights, its optimiser state and the phase's pending data go back; random streams go on);
-- :meth:`Extension.on_iteration_end`: every extension sees the finished record (to log).
+- :meth:`Extension.on_iteration_end`: every extension sees the finished record (to log);
+- :meth:`Extension.restart_phase`: a phase's last iteration is done: True runs the phase again
+  from its first iteration (the extension has reset what it restarts, e.g. the level's weights).
 
 Every extension is saved with the model (its fields in the zip and ``run.json``, its runtime
 state in the trainer's state) and can log scalars (TensorBoard ``extensions/<name>/<key>``).
@@ -103,6 +105,15 @@ class Extension:
     def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
         """The iteration is final (accepted or undone): log with ``record.log(self.name, key, value)``."""
 
+    def restart_phase(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> bool:
+        """The phase's last iteration is final: True runs the phase again from its first iteration.
+
+        Called for every extension (each may measure); the phase repeats if any returns True. The
+        extension resets what it restarts before returning; the trainer starts the phase afresh
+        (a new optimiser and frozen copies), so the safe point after it is an ordinary phase start.
+        """
+        return False
+
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:
         """Runtime state at a safe point (plain values and tensors: ``torch.load(weights_only=True)``)."""
@@ -119,7 +130,7 @@ class Extension:
         return {"name": self.name, **{f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}}
 
 
-#: every registered extension class by name (the four options of the project, and any registered later)
+#: every registered extension class by name (the options of the project, and any registered later)
 EXTENSIONS: dict[str, type[Extension]] = {}
 
 

@@ -35,6 +35,7 @@ def iteration_line(record: IterationRecord) -> str:
         f"median length {m.median_length:6.1f}/{m.horizon} success {m.success_rate:5.1%} | "
         f"env steps {record.env_steps} | {record.sampling_seconds + record.training_seconds:6.1f}s"
         + (" | undone by an extension" if record.undone else "")
+        + (" | phase restarted by an extension" if record.restarted else "")
     )
 
 

@@ -106,6 +106,20 @@ class SkillHierarchy(nn.Module):
         """
         return self.level_module(level).parameters()
 
+    def reinitialize_level(self, level: int, seed: int) -> None:
+        """Give level ``level >= 2`` fresh initial weights, drawn from ``seed`` (the global torch RNG is untouched).
+
+        The new weights are those a new hierarchy's level would get under ``torch.manual_seed(seed)``:
+        a restart is a new draw of the level, independent of what it learnt.
+        """
+        self.config.check_level(level)
+        if level < 2:
+            raise ValueError("only levels >= 2 can be re-initialised (level 1 is what every level above composes)")
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(seed))
+            fresh = HigherLevel(level, len(self.obs_indices), self.config)
+        self.level_module(level).load_state_dict(fresh.state_dict())
+
     def keep(self, obs: Tensor) -> Tensor:
         """Select the observation dimensions the networks see: (..., obs_dim) -> (..., F)."""
         return obs.index_select(-1, self._obs_index)  # type: ignore[arg-type]

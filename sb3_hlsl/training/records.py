@@ -38,6 +38,8 @@ class IterationRecord:
     schedule_done: bool = False
     #: an extension rejected the iteration and the trainer undid it (:meth:`Extension.accept`)
     undone: bool = False
+    #: the phase ended here and an extension runs it again from its first iteration (:meth:`Extension.restart_phase`)
+    restarted: bool = False
     #: scalars the extensions logged for this iteration, as ``"<extension>/<key>"``
     extension_scalars: dict[str, float] = field(default_factory=dict)
 

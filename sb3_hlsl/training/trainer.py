@@ -184,12 +184,14 @@ class HLSLTrainer:
             record.undone = True
         for extension in self.extensions:
             extension.on_iteration_end(self, phase, record)
-        record.env_steps, record.gradient_steps = self.env_steps, self.gradient_steps
         self.iteration += 1
         if self.iteration >= phase.iterations:
-            self.phase_index += 1
+            restarts = [extension.restart_phase(self, phase, record) for extension in self.extensions]
+            record.restarted = any(restarts)  # the same phase again, from its first iteration
+            self.phase_index += 0 if record.restarted else 1
             self.iteration = 0
             self._phase = None
+        record.env_steps, record.gradient_steps = self.env_steps, self.gradient_steps
         record.phase_done = self.iteration == 0
         record.schedule_done = self.done
         self._hooks.on_iteration_end(record)
