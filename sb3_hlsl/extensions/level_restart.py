@@ -46,7 +46,7 @@ class LevelRestart(Extension):
 
     name = "level_restart"
 
-    min_success: float = 0.25
+    min_success: float = 0.5
     max_restarts: int = 2
     levels: list[int] | None = None
     #: per level: restarts so far, and the best attempt (success, the level's weights) of its first phase
