@@ -34,9 +34,14 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", help="run folders (each with checkpoints/phase_XX_levelL.zip)")
     parser.add_argument("--tasks", nargs="+", default=["hold", "goto+10", "goto-10"])
+    parser.add_argument("--episodes", type=int, default=1, help="planner episodes per task (reset seeds SEED..)")
+    parser.add_argument("--seed", type=int, default=0, help="first reset seed (the report's yardstick uses 0, 1, 2)")
+    parser.add_argument("--from-phase", type=int, default=0, help="skip the phase checkpoints before this one")
+    parser.add_argument("--min-level", type=int, default=1, help="measure levels from this one up")
     parser.add_argument("--json", required=True)
     args = parser.parse_args(argv)
-    out: dict[str, Any] = {"command": " ".join(["python", *sys.argv]), "runs": {}}
+    out: dict[str, Any] = {"command": " ".join(["python", *sys.argv]), "episodes": args.episodes,
+                           "seed": args.seed, "runs": {}}
     primitive: dict[str, float] | None = None
     for run in args.runs:
         phases = sorted(pathlib.Path(run, "checkpoints").glob("phase_*_level*.zip"))
@@ -49,18 +54,21 @@ def main(argv: list[str] | None = None) -> None:
             assert match is not None
             phase, level = int(match.group(1)), int(match.group(2))
             top = max(top, level)
+            if phase < args.from_phase:
+                continue
             model = HLSL.load(path, device="cpu")
             start = time.perf_counter()
-            measured = skill_expressivity(model, levels=range(1, top + 1), tasks=args.tasks, n_episodes=1,
-                                          seed=0, primitive_returns=primitive)
+            levels = range(args.min_level, top + 1)
+            measured = skill_expressivity(model, levels=levels, tasks=args.tasks, n_episodes=args.episodes,
+                                          seed=args.seed, primitive_returns=primitive)
             if primitive is None:
                 primitive = {t: measured["tasks"][t]["primitive_return"] for t in args.tasks}
-            shares = {str(lv): measured["levels"][str(lv)] for lv in range(1, top + 1)}
+            shares = {str(lv): measured["levels"][str(lv)] for lv in levels}
             rows.append({"phase": phase, "level": level, "shares": shares,
                          "seconds": round(time.perf_counter() - start, 1)})
             cells = "  ".join(
                 f"L{lv} " + "/".join("-" if (x := shares[str(lv)][t]) is None else f"{x:.0%}" for t in args.tasks)
-                for lv in range(2, top + 1)
+                for lv in levels if lv >= 2
             )
             print(f"{run} phase {phase:2d} (L{level}): {cells}", flush=True)
         out["runs"][run] = rows

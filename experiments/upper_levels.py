@@ -21,6 +21,7 @@ import argparse
 import glob
 import json
 import pathlib
+import re
 from typing import Any
 
 #: (key, what, threshold) of issue 23's goals, per seed
@@ -32,10 +33,41 @@ GOALS = {
 }
 
 
+def log_result(log: pathlib.Path) -> dict[str, Any]:
+    """Env steps and wall time of a single ``sb3-hlsl train --no-progress`` run from its log (``... > X.log``).
+
+    The env steps are those of its last iteration line; the wall time that of ``/usr/bin/time -v``, if it ran under it.
+    """
+    if not log.exists():
+        return {}
+    text = log.read_text()
+    steps = re.findall(r"env steps (\d+)", text)
+    wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (?:(\d+):)?(\d+):([\d.]+)", text)
+    out: dict[str, Any] = {}
+    if steps:
+        out["env_steps"] = int(steps[-1])
+    if wall:
+        hours, minutes, seconds = int(wall.group(1) or 0), int(wall.group(2)), float(wall.group(3))
+        out["wall_seconds"] = 3600 * hours + 60 * minutes + seconds
+    return out
+
+
+def gradient_steps(model_zip: pathlib.Path) -> int | None:
+    """The VAE gradient steps the saved model's trainer took (the work beside the env steps)."""
+    if not model_zip.exists():
+        return None
+    from sb3_hlsl import HLSL
+
+    return int(HLSL.load(model_zip, device="cpu").trainer.gradient_steps)
+
+
 def run_row(folder: pathlib.Path) -> dict[str, Any]:
-    """The yardstick of one run folder (its metrics.json and result.json)."""
+    """The yardstick of one run folder (its metrics.json and result.json, else the log beside the folder)."""
     metrics = json.loads((folder / "metrics.json").read_text())
-    result = json.loads((folder / "result.json").read_text()) if (folder / "result.json").exists() else {}
+    if (folder / "result.json").exists():
+        result = json.loads((folder / "result.json").read_text())
+    else:
+        result = log_result(folder.with_name(folder.name + ".log"))
     run = json.loads((folder / "run.json").read_text()) if (folder / "run.json").exists() else {}
     l2, l3 = metrics["level_2"], metrics["level_3"]
     e2, e3 = l2.get("expressivity") or {}, l3.get("expressivity") or {}
@@ -57,6 +89,7 @@ def run_row(folder: pathlib.Path) -> dict[str, Any]:
         "l3_n_eff": l3["repertoire"]["n_eff"],
         "l3_travel_range": l3.get("travel_range"),
         "env_steps": result.get("env_steps"),
+        "gradient_steps": gradient_steps(folder / "model.zip"),
         "wall_minutes": None if result.get("wall_seconds") is None else result["wall_seconds"] / 60.0,
     }
 
@@ -90,18 +123,19 @@ def table(label: str, rows: list[dict[str, Any]]) -> str:
         f"**{label}**",
         "",
         "| seed | L2 hold | L2 +10 / -10 | L3 hold | L3 +10 / -10 | L2 / L3 survival | L3 grid success "
-        "| L2 / L3 N_eff | env steps | wall |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| L2 / L3 N_eff | env steps | gradient steps | wall |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in sorted(rows, key=lambda r: r["seed"]):
         wall = "-" if r["wall_minutes"] is None else f"{r['wall_minutes']:.1f} min"
         steps = "-" if r["env_steps"] is None else f"{r['env_steps'] / 1e6:.1f}M"
+        grads = "-" if r["gradient_steps"] is None else f"{r['gradient_steps']:,}"
         lines.append(
             f"| {r['seed']} | {pct(r['l2_hold'])} | {pct(r['l2_goto+10'])} / {pct(r['l2_goto-10'])} | "
             f"{pct(r['l3_hold'])} | {pct(r['l3_goto+10'])} / {pct(r['l3_goto-10'])} | "
             f"{pct(r['l2_survival'])} / {pct(r['l3_survival'])} | {pct(r['l3_grid_success'])} | "
             f"{r['l2_n_eff']:.1f} / {r['l3_n_eff']:.1f} | "
-            f"{steps} | {wall} |"
+            f"{steps} | {grads} | {wall} |"
         )
     g = goals_met(rows)
     lines += [

@@ -1,0 +1,68 @@
+"""Within-run selection: would keeping the best phase checkpoint, instead of the last, end the lottery?
+
+Reads a JSON of :mod:`phase_expressivity` measured on reset seeds the report does not use (e.g.
+``--seed 1000``), scores every phase checkpoint by the mean over levels >= 2 and tasks of its
+expressivity shares (each capped at 1, so one task cannot buy another), picks the best per run
+(the later phase on ties), and writes the report of the chosen checkpoint (``sb3-hlsl report``:
+the yardstick on reset seeds 0-2, the repertoire, survival) into ``OUT/<run name>/``, beside a
+copy of the run's ``run.json`` and ``result.json``. ``experiments/upper_levels.py`` then tables it.
+
+    python experiments/phase_expressivity.py runs/sweep/seed_* --seed 1000 --from-phase 6 \\
+        --min-level 2 --json experiments/results/upper_levels/selection_default.json
+    python experiments/select_phase.py experiments/results/upper_levels/selection_default.json \\
+        --out runs/i23/selected_default
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shutil
+import subprocess
+from typing import Any
+
+
+def phase_score(shares: dict[str, dict[str, float | None]]) -> float:
+    """Mean over levels >= 2 and tasks of min(share, 1); a missing share counts 0."""
+    values = [min(v or 0.0, 1.0) for level, tasks in shares.items() if int(level) >= 2 for v in tasks.values()]
+    return sum(values) / len(values) if values else 0.0
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("selection", help="phase_expressivity.py JSON, measured on other reset seeds than 0-2")
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--min-phase", type=int, default=0, help="candidates: phases from this one on")
+    args = parser.parse_args(argv)
+    data = json.loads(pathlib.Path(args.selection).read_text())
+    if data.get("seed", 0) < 3:
+        raise SystemExit(f"{args.selection} was measured on reset seeds {data.get('seed', 0)}..: the report's "
+                         "yardstick uses 0-2, so select on others (phase_expressivity.py --seed 1000)")
+    out = pathlib.Path(args.out)
+    chosen: dict[str, Any] = {"selection": args.selection, "runs": {}}
+    for run, rows in data["runs"].items():
+        candidates = [r for r in rows if r["phase"] >= args.min_phase and any(int(lv) >= 3 for lv in r["shares"])]
+        if not candidates:
+            raise SystemExit(f"{run}: no phase checkpoint with level 3 trained from phase {args.min_phase} on")
+        scored = [(phase_score(r["shares"]), r["phase"], r["level"]) for r in candidates]
+        score, phase, level = max(scored)
+        final_score = phase_score(candidates[-1]["shares"])
+        name = pathlib.Path(run).name
+        target = out / name
+        target.mkdir(parents=True, exist_ok=True)
+        for file in ("run.json", "result.json"):
+            if (pathlib.Path(run) / file).exists():
+                shutil.copy(pathlib.Path(run) / file, target / file)
+        checkpoint = pathlib.Path(run, "checkpoints", f"phase_{phase:02d}_level{level}.zip")
+        subprocess.run(["sb3-hlsl", "report", str(checkpoint), "--out", str(target), "--no-images"], check=True,
+                       stdout=subprocess.DEVNULL)
+        chosen["runs"][run] = {"phase": phase, "level": level, "score": score, "final_score": final_score,
+                               "scores": {str(p): s for s, p, _ in scored}, "report": str(target)}
+        print(f"{run}: phase {phase} (score {score:.2f}; last phase {candidates[-1]['phase']}: {final_score:.2f})",
+              flush=True)
+    (out / "selected.json").write_text(json.dumps(chosen, indent=1))
+
+
+if __name__ == "__main__":
+    main()
