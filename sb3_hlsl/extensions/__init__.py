@@ -16,6 +16,7 @@ from sb3_hlsl.extensions.base import (
     extensions_to_config,
     register_extension,
 )
+from sb3_hlsl.extensions.best_phase import BestPhase
 from sb3_hlsl.extensions.beta_target import BetaTarget
 from sb3_hlsl.extensions.composition_guard import CompositionGuard
 from sb3_hlsl.extensions.free_bits import FreeBits
@@ -26,6 +27,7 @@ from sb3_hlsl.extensions.warm_start import WarmStart
 __all__ = [
     "EXTENSIONS",
     "REMOVED_SETTINGS",
+    "BestPhase",
     "BetaTarget",
     "CompositionGuard",
     "Extension",

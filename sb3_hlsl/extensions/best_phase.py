@@ -1,0 +1,142 @@
+"""Best phase: end training with the phase whose upper levels the planner scores best (not in the paper)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import torch
+
+from sb3_hlsl.extensions.base import Extension, ExtensionError, register_extension
+
+if TYPE_CHECKING:
+    from sb3_hlsl.training.records import IterationRecord
+    from sb3_hlsl.training.schedule import Phase
+    from sb3_hlsl.training.trainer import HLSLTrainer
+
+
+@register_extension
+@dataclass
+class BestPhase(Extension):
+    """Measure the upper levels' skill expressivity after every phase; end with the best phase's weights.
+
+    The upper levels' expressivity swings from phase to phase: a primitive retraining can take
+    level 2's hold from 97% to 0% and the next one bring it back, and the last phase is one draw of
+    that chain (issue 23, ``experiments/phase_expressivity.py``). This keeps, from ``from_phase`` on,
+    a copy of the whole hierarchy at the end of the phase that scores best, and ends the run with
+    it. The score is the mean over levels >= 2 and ``tasks`` of the planner's expressivity share
+    (:func:`~sb3_hlsl.planning.skill_expressivity`), each capped at 1, on ``episodes`` reset seeds
+    from ``seed``, which the report's yardstick (seeds 0-2) does not use, so the choice is not
+    made on the starts it is judged on. Ties go to the later phase. The measurement touches none
+    of the trainer's random streams: every phase trains exactly as without the extension.
+
+    The planner knows CartPole-mod's tasks only: other envs get a clear error.
+
+    Logs at the end of every phase it scores: ``score``, ``best_score`` and ``best_phase``.
+
+    :param from_phase: the first schedule phase whose end is a candidate; None: the first phase
+        that trains the top level (before it the hierarchy has no top level to judge).
+    :param episodes: planner episodes per task (>= 1).
+    :param seed: the first reset seed of the planner's episodes.
+    :param tasks: expressivity tasks (names of :data:`~sb3_hlsl.planning.EXPRESSIVITY_TASKS`).
+    """
+
+    name = "best_phase"
+
+    from_phase: int | None = None
+    episodes: int = 1
+    seed: int = 1000
+    tasks: list[str] = field(default_factory=lambda: ["hold", "goto+10", "goto-10"])
+    _best: tuple[float, int, dict[str, torch.Tensor]] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
+    _primitive: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        from sb3_hlsl.planning.expressivity import EXPRESSIVITY_TASKS
+
+        f = self.from_phase
+        if f is not None and (isinstance(f, bool) or not isinstance(f, int) or f < 0):
+            raise ExtensionError(f"BestPhase.from_phase must be None or a phase index >= 0, got {f!r}")
+        e = self.episodes
+        if isinstance(e, bool) or not isinstance(e, int) or e < 1:
+            raise ExtensionError(f"BestPhase.episodes must be an integer >= 1, got {e!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ExtensionError(f"BestPhase.seed must be an integer >= 0, got {self.seed!r}")
+        if isinstance(self.tasks, str) or not self.tasks or any(t not in EXPRESSIVITY_TASKS for t in self.tasks):
+            raise ExtensionError(
+                f"BestPhase.tasks must be a non-empty list of {sorted(EXPRESSIVITY_TASKS)}, got {self.tasks!r}"
+            )
+        self.tasks = list(self.tasks)
+
+    def bind(self, trainer: HLSLTrainer) -> None:
+        if trainer.hierarchy.n_levels < 2:
+            raise ExtensionError("BestPhase scores the levels >= 2: it needs a hierarchy of at least 2 levels")
+        if self.from_phase is not None and self.from_phase >= len(trainer.schedule):
+            raise ExtensionError(
+                f"BestPhase.from_phase={self.from_phase} is past the schedule's last phase "
+                f"({len(trainer.schedule) - 1}); choose a phase index in 0..{len(trainer.schedule) - 1}"
+            )
+        if trainer.env_template is not None:
+            self._check_env(trainer.env_template)
+
+    def on_env_change(self) -> None:
+        self._primitive = None
+
+    @staticmethod
+    def _check_env(env: Any) -> None:
+        from sb3_hlsl.envs import make_batch_env
+        from sb3_hlsl.envs.cartpole_batch import BatchCartPoleMod
+
+        probe = make_batch_env(env, 1, time_limit=False)
+        probe.close()
+        if not isinstance(probe, BatchCartPoleMod):
+            raise ExtensionError(
+                f"BestPhase scores phases with the skill planner, whose tasks are CartPole-mod's; the env "
+                f"batches as {type(probe).__name__}. Train without best_phase on this env"
+            )
+
+    def first_candidate(self, trainer: HLSLTrainer) -> int:
+        if self.from_phase is not None:
+            return self.from_phase
+        top = trainer.hierarchy.n_levels
+        return next(i for i, p in enumerate(trainer.schedule) if p.level == top)
+
+    def score(self, trainer: HLSLTrainer) -> float:
+        """Mean over levels >= 2 (those trained so far) and tasks of min(expressivity share, 1)."""
+        from sb3_hlsl.planning import skill_expressivity
+
+        trained = max(p.level for p in trainer.schedule[: trainer.phase_index + 1])
+        measured = skill_expressivity(
+            trainer.hierarchy, levels=range(2, trained + 1), tasks=self.tasks, n_episodes=self.episodes,
+            seed=self.seed, primitive_returns=self._primitive,
+        )
+        if self._primitive is None:
+            self._primitive = {t: measured["tasks"][t]["primitive_return"] for t in self.tasks}
+        shares = [min(share or 0.0, 1.0) for level in measured["levels"].values() for share in level.values()]
+        return sum(shares) / len(shares)
+
+    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
+        last_iteration = trainer.iteration == phase.iterations - 1
+        if not last_iteration or trainer.phase_index < self.first_candidate(trainer):
+            return
+        score = self.score(trainer)
+        if self._best is None or score >= self._best[0]:
+            weights = {k: v.detach().clone() for k, v in trainer.hierarchy.state_dict().items()}
+            self._best = (score, trainer.phase_index, weights)
+        record.log(self.name, "score", score)
+        record.log(self.name, "best_score", self._best[0])
+        record.log(self.name, "best_phase", self._best[1])
+        if trainer.phase_index == len(trainer.schedule) - 1 and self._best[1] != trainer.phase_index:
+            trainer.hierarchy.load_state_dict(self._best[2])  # the run ends with the best phase's weights
+
+    def state_dict(self) -> dict[str, Any]:
+        if self._best is None:
+            return {"best": None}
+        score, phase, weights = self._best
+        return {"best": {"score": score, "phase": phase, "weights": weights}}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        best = state.get("best")
+        self._best = None if best is None else (float(best["score"]), int(best["phase"]), dict(best["weights"]))

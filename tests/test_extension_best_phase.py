@@ -1,0 +1,72 @@
+"""BestPhase: the run ends with the weights of the phase the planner scores best, measured apart from training."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import pytest
+import torch
+from conftest import assert_same_weights, policy_weights, tiny_model
+
+from sb3_hlsl import HLSL
+from sb3_hlsl.extensions import BestPhase, ExtensionError
+
+
+def hierarchy_weights(model) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in model.hierarchy.state_dict().items()}
+
+
+def test_measuring_every_phase_changes_no_training_and_ties_keep_the_last_phase():
+    plain = tiny_model().learn()
+    scored = tiny_model(extensions=[BestPhase()])
+    records = []
+    while not scored.trainer.done:
+        records.append(scored.trainer.run_iteration())
+    assert_same_weights(policy_weights(plain), policy_weights(scored))
+    # the quick schedule: L1, L2, L1 on L2, L3, L1 on L3; candidates from the first level-3 phase (index 3)
+    logged = [r.phase_index for r in records if "best_phase/score" in r.extension_scalars]
+    assert logged == [3, 4]
+    ends = [r.extension_scalars for r in records[3:]]
+    assert 0.0 <= ends[0]["best_phase/score"] == ends[1]["best_phase/score"] <= 1.0  # a tie (tiny skills fall)
+    assert ends[1]["best_phase/best_phase"] == 4.0
+
+
+def test_the_run_ends_with_the_best_scoring_phase(monkeypatch):
+    scores = iter([0.9, 0.2])  # phase 3 scores better than the last phase
+    model = tiny_model(extensions=[BestPhase()])
+    monkeypatch.setattr(BestPhase, "score", lambda self, trainer: next(scores))
+    at_phase_end = {}
+    while not model.trainer.done:
+        record = model.trainer.run_iteration()
+        at_phase_end[record.phase_index] = hierarchy_weights(model)
+        if record.phase_index == 4:
+            assert record.extension_scalars["best_phase/best_phase"] == 3.0
+            assert record.extension_scalars["best_phase/best_score"] == 0.9
+    assert_same_weights(at_phase_end[3], hierarchy_weights(model))
+    plain = tiny_model().learn()
+    assert not all(torch.equal(a, b) for a, b in zip(hierarchy_weights(plain).values(),
+                                                     hierarchy_weights(model).values(), strict=True))
+
+
+def test_the_best_phase_survives_a_save_and_resume(tmp_path, monkeypatch):
+    monkeypatch.setattr(BestPhase, "score", lambda self, trainer: 1.0 if trainer.phase_index == 3 else 0.0)
+    model = tiny_model(extensions=[BestPhase()])
+    while model.trainer.phase_index < 4:
+        model.trainer.run_iteration()
+    phase3 = hierarchy_weights(model)
+    model.save(tmp_path / "mid.zip")
+    resumed = HLSL.load(tmp_path / "mid.zip", env=gym.make("CartPole-mod"))
+    resumed.learn(reset_num_timesteps=False)
+    assert_same_weights(phase3, hierarchy_weights(resumed))
+
+
+def test_best_phase_rejects_bad_fields_and_envs_without_planner_tasks():
+    with pytest.raises(ExtensionError, match="episodes must be an integer >= 1"):
+        BestPhase(episodes=0)
+    with pytest.raises(ExtensionError, match="tasks must be a non-empty list of"):
+        BestPhase(tasks=["fly"])
+    with pytest.raises(ExtensionError, match="from_phase must be None or a phase index >= 0"):
+        BestPhase(from_phase=-1)
+    with pytest.raises(ExtensionError, match=r"from_phase=9 is past the schedule's last phase \(4\)"):
+        tiny_model(extensions=[BestPhase(from_phase=9)])
+    with pytest.raises(ExtensionError, match=r"whose tasks are CartPole-mod's; the env batches as BatchPendulum"):
+        tiny_model("Pendulum-v1", extensions=[BestPhase()])
