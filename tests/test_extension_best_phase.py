@@ -68,5 +68,6 @@ def test_best_phase_rejects_bad_fields_and_envs_without_planner_tasks():
         BestPhase(from_phase=-1)
     with pytest.raises(ExtensionError, match=r"from_phase=9 is past the schedule's last phase \(4\)"):
         tiny_model(extensions=[BestPhase(from_phase=9)])
-    with pytest.raises(ExtensionError, match=r"whose tasks are CartPole-mod's; the env batches as BatchPendulum"):
+    planner_only = r"BestPhase measures with the skill planner, whose tasks are CartPole-mod's; the env batches as"
+    with pytest.raises(ExtensionError, match=planner_only + " BatchPendulum"):
         tiny_model("Pendulum-v1", extensions=[BestPhase()])

@@ -7,6 +7,7 @@ import copy
 import gymnasium as gym
 import pytest
 import torch
+from conftest import tiny_model
 
 import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
 from sb3_hlsl.extensions import CompositionGuard, ExtensionError
@@ -98,3 +99,47 @@ def test_the_guard_checks_its_share_and_the_hierarchy():
     one_level = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=1))
     with pytest.raises(ExtensionError, match="needs a hierarchy of at least 2 levels"):
         HLSLTrainer(one_level, "CartPole-mod", as_schedule(GUARDED_SCHEDULE[:1], 1), extensions=[CompositionGuard()])
+
+
+def test_the_expressivity_guard_is_inert_when_nothing_breaks_and_undoes_a_lost_level():
+    plain, guarded = make_trainer(), make_trainer([CompositionGuard(0.5, measure="expressivity")])
+    for _ in range(5):
+        plain.run_iteration()
+    records = [guarded.run_iteration() for _ in range(3)]
+    hold = records[2].extension_scalars["composition_guard/level_2_hold"]
+    assert 0.0 <= hold <= 1.0 and records[2].extension_scalars["composition_guard/undone"] == 0.0
+    guard = guarded.extensions[0]
+    assert isinstance(guard, CompositionGuard)
+    # the planner draws nothing from the run's streams and scores the same model the same way
+    rng_state, gen_state = guarded.rng.bit_generator.state, guarded.generator.get_state()
+    assert guard.hold_expressivity(guarded) == guard.hold_expressivity(guarded)
+    assert guarded.rng.bit_generator.state == rng_state and torch.equal(guarded.generator.get_state(), gen_state)
+    # a level-2 hold far above what the tiny model reaches at the phase start: the next iteration breaks it
+    guard.load_state_dict({"reference": None, "reference_levels": {"2": 3.0}})
+    assert guard.state_dict() == {"reference": None, "reference_levels": {"2": 3.0}}
+    with pytest.warns(UserWarning, match=r"dropped level 2's hold from 300% to \d+%; the iteration was undone"):
+        record = guarded.run_iteration()
+    assert record.undone and record.extension_scalars["composition_guard/undone"] == 1.0
+    guard.load_state_dict({"reference": None, "reference_levels": {"2": 0.0}})
+    record = guarded.run_iteration()  # a level that has nothing to lose is never broken
+    assert not record.undone and guarded.done
+
+
+def test_the_expressivity_guard_is_inert_on_a_level_that_starts_dead():
+    plain, guarded = make_trainer(), make_trainer([CompositionGuard(0.5, measure="expressivity")])
+    records = []
+    for _ in range(5):
+        plain.run_iteration()
+        records.append(guarded.run_iteration())
+    # the tiny model's level 2 drops the pole at once (a hold share near 0): nothing is undone, the same run
+    assert all(r.extension_scalars["composition_guard/level_2_hold"] < 0.01 for r in records[2:])
+    assert not any(r.undone for r in records)
+    a, b = weights(plain), weights(guarded)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_the_guard_checks_its_measure_and_the_planners_env():
+    with pytest.raises(ExtensionError, match="measure must be 'success' or 'expressivity', got 'speed'"):
+        CompositionGuard(measure="speed")
+    with pytest.raises(ExtensionError, match=r"CompositionGuard\(measure='expressivity'\) measures with the skill"):
+        tiny_model("Pendulum-v1", n_levels=2, extensions=[CompositionGuard(measure="expressivity")])

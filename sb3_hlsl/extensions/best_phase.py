@@ -79,13 +79,14 @@ class BestPhase(Extension):
                 f"({len(trainer.schedule) - 1}); choose a phase index in 0..{len(trainer.schedule) - 1}"
             )
         if trainer.env_template is not None:
-            self._check_env(trainer.env_template)
+            self.check_planner_env(trainer.env_template, "BestPhase")
 
     def on_env_change(self) -> None:
         self._primitive = None
 
     @staticmethod
-    def _check_env(env: Any) -> None:
+    def check_planner_env(env: Any, who: str) -> None:
+        """Raise ExtensionError unless ``env`` is CartPole-mod, the one env the planner has tasks for."""
         from sb3_hlsl.envs import make_batch_env
         from sb3_hlsl.envs.cartpole_batch import BatchCartPoleMod
 
@@ -93,8 +94,8 @@ class BestPhase(Extension):
         probe.close()
         if not isinstance(probe, BatchCartPoleMod):
             raise ExtensionError(
-                f"BestPhase scores phases with the skill planner, whose tasks are CartPole-mod's; the env "
-                f"batches as {type(probe).__name__}. Train without best_phase on this env"
+                f"{who} measures with the skill planner, whose tasks are CartPole-mod's; the env "
+                f"batches as {type(probe).__name__}. Train without it on this env"
             )
 
     def first_candidate(self, trainer: HLSLTrainer) -> int:
