@@ -11,6 +11,7 @@ nav:
   - Scaling out (several seeds, Ray): scaling-out.md
   - Deviations from the reference: deviations.md
   - Downstream (agents, planner): downstream.md
+  - Upper levels (the seed lottery): upper-levels.md
   - Benchmarks: benchmarks.md
   - FAQ: faq.md
 theme:

@@ -62,6 +62,22 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{run}: phase {phase} (score {score:.2f}; last phase {candidates[-1]['phase']}: {final_score:.2f})",
               flush=True)
     (out / "selected.json").write_text(json.dumps(chosen, indent=1))
+    print(score_table(data["runs"]))
+
+
+def score_table(runs: dict[str, list[dict[str, Any]]]) -> str:
+    """Markdown: the selection score of every phase checkpoint (rows) of every run (columns)."""
+    phases = sorted({r["phase"] for rows in runs.values() for r in rows})
+    head = "| phase (level) | " + " | ".join(pathlib.Path(run).name for run in runs) + " |"
+    lines = [head, "|---|" + "---:|" * len(runs)]
+    for phase in phases:
+        cells, level = [], None
+        for rows in runs.values():
+            row = next((r for r in rows if r["phase"] == phase), None)
+            level = row["level"] if row else level
+            cells.append("-" if row is None else f"{phase_score(row['shares']):.2f}")
+        lines.append(f"| {phase} (L{level}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
