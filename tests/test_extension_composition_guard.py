@@ -120,8 +120,8 @@ def test_the_expressivity_guard_is_inert_when_nothing_breaks_and_undoes_a_lost_l
     with pytest.warns(UserWarning, match=r"dropped level 2's hold from 300% to \d+%; the iteration was undone"):
         record = guarded.run_iteration()
     assert record.undone and record.extension_scalars["composition_guard/undone"] == 1.0
-    guard.load_state_dict({"reference": None, "reference_levels": {"2": 0.0}})
-    record = guarded.run_iteration()  # a level that has nothing to lose is never broken
+    guard.load_state_dict({"reference": None, "reference_levels": {"2": 0.05}})
+    record = guarded.run_iteration()  # a level that already falls at the phase start has nothing to lose
     assert not record.undone and guarded.done
 
 

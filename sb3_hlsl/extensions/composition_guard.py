@@ -22,6 +22,9 @@ if TYPE_CHECKING:
 
 #: reset seed of the guard's env copies and generator: every model is measured on the same starts
 GUARD_SEED = 12345
+#: measure="expressivity": a level whose phase-start hold share is below this has nothing to keep
+#: (a falling level scores 1e-4 .. 1e-2, and its noise must not undo iterations)
+MIN_GUARDED_HOLD = 0.1
 
 
 @register_extension
@@ -39,8 +42,9 @@ class CompositionGuard(Extension):
     ``measure="expressivity"`` guards what the levels above can do instead of whether they stay up:
     the skill planner's hold share (:func:`~sb3_hlsl.planning.skill_expressivity`, one episode from
     the guard's reset seed) of every level >= 2 trained so far, each of which must keep ``share``
-    of its phase-start value. A primitive retraining can take level 2's hold from 97% to 0% while
-    its grid still survives from reset (issue 23, ``experiments/phase_expressivity.py``), which
+    of its phase-start value; a level that held less than 10% of the primitive planner at the
+    phase start (:data:`MIN_GUARDED_HOLD`, a level that already falls) is not guarded. A primitive
+    retraining can take level 2's hold from 97% to 0% while its grid still survives from reset (issue 23, ``experiments/phase_expressivity.py``), which
     the success measure does not see. The planner knows CartPole-mod's tasks only.
 
     :param share: the least share of the phase-start measure an iteration must keep, in (0, 1].
@@ -101,7 +105,8 @@ class CompositionGuard(Extension):
             what = f"level 2's success from {reference:.0%} to {now:.0%}"
         else:
             assert isinstance(reference, dict)
-            broken = [lv for lv, x in now.items() if x < self.share * reference.get(lv, 0.0)]
+            broken = [lv for lv, x in now.items()
+                      if reference.get(lv, 0.0) >= MIN_GUARDED_HOLD and x < self.share * reference[lv]]
             keep = not broken
             for level, x in now.items():
                 record.log(self.name, f"level_{level}_hold", x)
