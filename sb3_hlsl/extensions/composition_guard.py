@@ -44,8 +44,9 @@ class CompositionGuard(Extension):
     the guard's reset seed) of every level >= 2 trained so far, each of which must keep ``share``
     of its phase-start value; a level that held less than 10% of the primitive planner at the
     phase start (:data:`MIN_GUARDED_HOLD`, a level that already falls) is not guarded. A primitive
-    retraining can take level 2's hold from 97% to 0% while its grid still survives from reset (issue 23, ``experiments/phase_expressivity.py``), which
-    the success measure does not see. The planner knows CartPole-mod's tasks only.
+    retraining can take level 2's hold from 97% to 0% while its grid still survives from reset
+    (issue 23, ``experiments/phase_expressivity.py``), which the success measure does not see. The
+    planner knows CartPole-mod's tasks only.
 
     :param share: the least share of the phase-start measure an iteration must keep, in (0, 1].
     :param measure: ``"success"``: level 2's grid success from reset; ``"expressivity"``: the hold
