@@ -24,9 +24,10 @@ from typing import Any
 
 
 def phase_score(shares: dict[str, dict[str, float | None]]) -> float:
-    """Mean over levels >= 2 and tasks of min(share, 1); a missing share counts 0."""
-    values = [min(v or 0.0, 1.0) for level, tasks in shares.items() if int(level) >= 2 for v in tasks.values()]
-    return sum(values) / len(values) if values else 0.0
+    """``best_phase``'s score of one phase (:func:`sb3_hlsl.extensions.best_phase.selection_score`)."""
+    from sb3_hlsl.extensions.best_phase import selection_score
+
+    return selection_score(shares)
 
 
 def main(argv: list[str] | None = None) -> None:

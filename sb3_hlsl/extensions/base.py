@@ -47,10 +47,16 @@ __all__ = [
     "extension_from_dict",
     "extensions_from_config",
     "extensions_to_config",
+    "is_int_at_least",
     "register_extension",
 ]
 
 E = TypeVar("E", bound="type[Extension]")
+
+
+def is_int_at_least(value: Any, minimum: int) -> bool:
+    """A plain integer (a bool is not one) >= ``minimum``: the check of every integer field of an extension."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= minimum
 
 
 class ExtensionError(ValueError):

@@ -8,12 +8,21 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from sb3_hlsl.extensions.base import Extension, ExtensionError, register_extension
+from sb3_hlsl.extensions.base import Extension, ExtensionError, is_int_at_least, register_extension
 
 if TYPE_CHECKING:
     from sb3_hlsl.training.records import IterationRecord
     from sb3_hlsl.training.schedule import Phase
     from sb3_hlsl.training.trainer import HLSLTrainer
+
+
+def selection_score(shares: Mapping[str, Mapping[str, float | None]]) -> float:
+    """``{level: {task: share}}`` -> the mean over levels >= 2 and tasks of min(share, 1) (None counts 0).
+
+    The cap keeps one task from buying another; ``experiments/select_phase.py`` scores saved phases with it.
+    """
+    values = [min(v or 0.0, 1.0) for level, tasks in shares.items() if int(level) >= 2 for v in tasks.values()]
+    return sum(values) / len(values) if values else 0.0
 
 
 @register_extension
@@ -57,12 +66,12 @@ class BestPhase(Extension):
         from sb3_hlsl.planning.expressivity import EXPRESSIVITY_TASKS
 
         f = self.from_phase
-        if f is not None and (isinstance(f, bool) or not isinstance(f, int) or f < 0):
+        if f is not None and not is_int_at_least(f, 0):
             raise ExtensionError(f"BestPhase.from_phase must be None or a phase index >= 0, got {f!r}")
         e = self.episodes
-        if isinstance(e, bool) or not isinstance(e, int) or e < 1:
+        if not is_int_at_least(e, 1):
             raise ExtensionError(f"BestPhase.episodes must be an integer >= 1, got {e!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+        if not is_int_at_least(self.seed, 0):
             raise ExtensionError(f"BestPhase.seed must be an integer >= 0, got {self.seed!r}")
         if isinstance(self.tasks, str) or not self.tasks or any(t not in EXPRESSIVITY_TASKS for t in self.tasks):
             raise ExtensionError(
@@ -79,24 +88,12 @@ class BestPhase(Extension):
                 f"({len(trainer.schedule) - 1}); choose a phase index in 0..{len(trainer.schedule) - 1}"
             )
         if trainer.env_template is not None:
-            self.check_planner_env(trainer.env_template, "BestPhase")
+            from sb3_hlsl.planning.expressivity import require_planner_env
+
+            require_planner_env(trainer.env_template, "BestPhase", ExtensionError)
 
     def on_env_change(self) -> None:
         self._primitive = None
-
-    @staticmethod
-    def check_planner_env(env: Any, who: str) -> None:
-        """Raise ExtensionError unless ``env`` is CartPole-mod, the one env the planner has tasks for."""
-        from sb3_hlsl.envs import make_batch_env
-        from sb3_hlsl.envs.cartpole_batch import BatchCartPoleMod
-
-        probe = make_batch_env(env, 1, time_limit=False)
-        probe.close()
-        if not isinstance(probe, BatchCartPoleMod):
-            raise ExtensionError(
-                f"{who} measures with the skill planner, whose tasks are CartPole-mod's; the env "
-                f"batches as {type(probe).__name__}. Train without it on this env"
-            )
 
     def first_candidate(self, trainer: HLSLTrainer) -> int:
         if self.from_phase is not None:
@@ -107,16 +104,16 @@ class BestPhase(Extension):
     def score(self, trainer: HLSLTrainer) -> float:
         """Mean over levels >= 2 (those trained so far) and tasks of min(expressivity share, 1)."""
         from sb3_hlsl.planning import skill_expressivity
+        from sb3_hlsl.training.schedule import top_level_trained
 
-        trained = max(p.level for p in trainer.schedule[: trainer.phase_index + 1])
+        trained = top_level_trained(trainer.schedule, trainer.phase_index)
         measured = skill_expressivity(
             trainer.hierarchy, levels=range(2, trained + 1), tasks=self.tasks, n_episodes=self.episodes,
             seed=self.seed, primitive_returns=self._primitive,
         )
         if self._primitive is None:
             self._primitive = {t: measured["tasks"][t]["primitive_return"] for t in self.tasks}
-        shares = [min(share or 0.0, 1.0) for level in measured["levels"].values() for share in level.values()]
-        return sum(shares) / len(shares)
+        return selection_score(measured["levels"])
 
     def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
         last_iteration = trainer.iteration == phase.iterations - 1

@@ -75,9 +75,9 @@ class CompositionGuard(Extension):
         if trainer.hierarchy.n_levels < 2:
             raise ExtensionError("CompositionGuard watches level 2: it needs a hierarchy of at least 2 levels")
         if self.measure == "expressivity" and trainer.env_template is not None:
-            from sb3_hlsl.extensions.best_phase import BestPhase
+            from sb3_hlsl.planning.expressivity import require_planner_env
 
-            BestPhase.check_planner_env(trainer.env_template, "CompositionGuard(measure='expressivity')")
+            require_planner_env(trainer.env_template, "CompositionGuard(measure='expressivity')", ExtensionError)
 
     def on_env_change(self) -> None:
         if self._env is not None:
@@ -124,8 +124,9 @@ class CompositionGuard(Extension):
     def hold_expressivity(self, trainer: HLSLTrainer) -> dict[int, float]:
         """Per level >= 2 trained so far: the planner's hold share (capped at 1), one episode from the guard's seed."""
         from sb3_hlsl.planning import skill_expressivity
+        from sb3_hlsl.training.schedule import top_level_trained
 
-        top = max(p.level for p in trainer.schedule[: trainer.phase_index + 1])
+        top = top_level_trained(trainer.schedule, trainer.phase_index)
         measured = skill_expressivity(trainer.hierarchy, levels=range(2, top + 1), tasks=["hold"], n_episodes=1,
                                       seed=GUARD_SEED, primitive_returns=self._primitive)
         if self._primitive is None:

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sb3_hlsl.extensions.base import Extension, ExtensionError, register_extension
+from sb3_hlsl.extensions.base import Extension, ExtensionError, is_int_at_least, register_extension
 from sb3_hlsl.training.loss import LossShaping
 
 if TYPE_CHECKING:
@@ -48,10 +48,10 @@ class FreeBits(Extension):
             raise ExtensionError(f"FreeBits.nats must be > 0 (nats per latent dimension), got {self.nats!r}")
         self.nats = float(self.nats)
         top = self.top_level
-        if top is not None and (isinstance(top, bool) or not isinstance(top, int) or top < 2):
+        if top is not None and not is_int_at_least(top, 2):
             raise ExtensionError(f"FreeBits.top_level must be None or a level >= 2, got {top!r}")
         bottom = self.bottom_level
-        if isinstance(bottom, bool) or not isinstance(bottom, int) or bottom < 2:
+        if not is_int_at_least(bottom, 2):
             raise ExtensionError(f"FreeBits.bottom_level must be a level >= 2, got {bottom!r}")
         if top is not None and bottom > top:
             raise ExtensionError(

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from sb3_hlsl.extensions.base import Extension, ExtensionError, register_extension
+from sb3_hlsl.extensions.base import Extension, ExtensionError, is_int_at_least, register_extension
 
 if TYPE_CHECKING:
     from sb3_hlsl.training.records import IterationRecord
@@ -61,11 +61,11 @@ class LevelRestart(Extension):
             raise ExtensionError(f"LevelRestart.min_success must be in [0, 1] (a share of grid skills), got {m!r}")
         self.min_success = float(m)
         r = self.max_restarts
-        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+        if not is_int_at_least(r, 1):
             raise ExtensionError(f"LevelRestart.max_restarts must be an integer >= 1, got {r!r}")
         if self.levels is not None:
             if not isinstance(self.levels, list | tuple) or not self.levels or any(
-                isinstance(x, bool) or not isinstance(x, int) or x < 2 for x in self.levels
+                not is_int_at_least(x, 2) for x in self.levels
             ):
                 raise ExtensionError(f"LevelRestart.levels must be None or a list of levels >= 2, got {self.levels!r}")
             self.levels = sorted({int(x) for x in self.levels})

@@ -186,8 +186,9 @@ class SB3Hooks(TrainerHooks):
         if record.phase_done and self.measure_repertoire:
             self._log_repertoire(level)
         if record.phase_done and self.expressivity_tasks:
-            schedule = model.trainer.schedule[: record.phase_index + 1]
-            self._log_expressivity(max(p.level for p in schedule))
+            from sb3_hlsl.training.schedule import top_level_trained
+
+            self._log_expressivity(top_level_trained(model.trainer.schedule, record.phase_index))
         logger.record("time/sampling_seconds", record.sampling_seconds)
         logger.record("time/training_seconds", record.training_seconds)
         if not self.draw_latent_map:

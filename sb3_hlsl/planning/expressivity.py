@@ -31,7 +31,13 @@ from sb3_hlsl.model.hierarchy import SkillHierarchy
 from sb3_hlsl.planning.planner import SkillPlanner
 from sb3_hlsl.planning.task import PlanningTask, hold_task
 
-__all__ = ["DEFAULT_EXPRESSIVITY_TASKS", "EXPRESSIVITY_TASKS", "expressivity_steps", "skill_expressivity"]
+__all__ = [
+    "DEFAULT_EXPRESSIVITY_TASKS",
+    "EXPRESSIVITY_TASKS",
+    "expressivity_steps",
+    "require_planner_env",
+    "skill_expressivity",
+]
 
 #: the tasks skill expressivity can be measured on, by name
 EXPRESSIVITY_TASKS: dict[str, Callable[[], PlanningTask]] = {
@@ -41,6 +47,23 @@ EXPRESSIVITY_TASKS: dict[str, Callable[[], PlanningTask]] = {
 }
 #: what ``sb3-hlsl report`` measures
 DEFAULT_EXPRESSIVITY_TASKS = ("hold", "goto+10", "goto-10")
+
+
+def require_planner_env(env: Any, who: str, error: type[ValueError] = ValueError) -> None:
+    """Raise ``error`` unless ``env`` (an env, id or factory) is CartPole-mod, the one env with planner tasks.
+
+    ``who`` names the caller in the message (an extension that measures with the planner).
+    """
+    from sb3_hlsl.envs import make_batch_env
+    from sb3_hlsl.envs.cartpole_batch import BatchCartPoleMod
+
+    probe = make_batch_env(env, 1, time_limit=False)
+    probe.close()
+    if not isinstance(probe, BatchCartPoleMod):
+        raise error(
+            f"{who} measures with the skill planner, whose tasks are CartPole-mod's; the env "
+            f"batches as {type(probe).__name__}. Train without it on this env"
+        )
 
 
 def expressivity_steps(hierarchy: SkillHierarchy, level: int) -> int:

@@ -148,6 +148,11 @@ def default_schedule() -> list[Phase]:
 QUICK_SETTINGS: dict[str, Any] = {"grid_points_per_dim": 5, "primitive_random_sequences": 40, "bootstrap_buffer": 200}
 
 
+def top_level_trained(schedule: Sequence[Phase], phase_index: int) -> int:
+    """The highest level trained by phases 0 .. ``phase_index`` of ``schedule`` (what a measurement can judge)."""
+    return max(p.level for p in schedule[: phase_index + 1])
+
+
 def quick_schedule(n_levels: int = 3) -> list[Phase]:
     """Every level trained, one short iteration per phase (smoke tests, demos, CI).
 
