@@ -87,7 +87,7 @@ def test_the_guard_undoes_an_iteration_that_breaks_level_2():
     resumed = make_trainer([CompositionGuard(0.5)])
     resumed.hierarchy.load_state_dict(trainer.hierarchy.state_dict())
     resumed.load_state_dict(trainer.state_dict())
-    assert resumed.extensions[0].state_dict() == {"reference": 3.0}
+    assert resumed.extensions[0].state_dict() == {"reference": {"level_2_success": 3.0}}
     with pytest.warns(UserWarning, match="the iteration was undone"):
         record = trainer.run_iteration()  # the phase goes on from the restored model
     assert record.undone and trainer.done  # (the impossible reference undoes this one too)
@@ -115,8 +115,8 @@ def test_the_expressivity_guard_is_inert_when_nothing_breaks_and_undoes_a_lost_l
     assert guard.hold_expressivity(guarded) == guard.hold_expressivity(guarded)
     assert guarded.rng.bit_generator.state == rng_state and torch.equal(guarded.generator.get_state(), gen_state)
     # a level-2 hold far above what the tiny model reaches at the phase start: the next iteration breaks it
-    guard.load_state_dict({"reference": None, "reference_levels": {"2": 3.0}})
-    assert guard.state_dict() == {"reference": None, "reference_levels": {"2": 3.0}}
+    guard.load_state_dict({"reference": None, "reference_levels": {"2": 3.0}})  # (a checkpoint of 0.5.x)
+    assert guard.state_dict() == {"reference": {"level_2_hold": 3.0}}
     with pytest.warns(UserWarning, match=r"dropped level 2's hold from 300% to \d+%; the iteration was undone"):
         record = guarded.run_iteration()
     assert record.undone and record.extension_scalars["composition_guard/undone"] == 1.0
@@ -139,7 +139,25 @@ def test_the_expressivity_guard_is_inert_on_a_level_that_starts_dead():
 
 
 def test_the_guard_checks_its_measure_and_the_planners_env():
-    with pytest.raises(ExtensionError, match="measure must be 'success' or 'expressivity', got 'speed'"):
+    with pytest.raises(ExtensionError, match="measure must be one of 'success', 'expressivity', 'both', got 'speed'"):
         CompositionGuard(measure="speed")
     with pytest.raises(ExtensionError, match=r"CompositionGuard\(measure='expressivity'\) measures with the skill"):
         tiny_model("Pendulum-v1", n_levels=2, extensions=[CompositionGuard(measure="expressivity")])
+
+
+def test_the_guard_on_both_measures_undoes_an_iteration_that_breaks_either():
+    guarded = make_trainer([CompositionGuard(0.5, measure="both")])
+    records = [guarded.run_iteration() for _ in range(3)]
+    scalars = records[2].extension_scalars
+    assert {"composition_guard/level_2_success", "composition_guard/level_2_hold"} <= scalars.keys()
+    assert scalars["composition_guard/undone"] == 0.0
+    guard = guarded.extensions[0]
+    assert isinstance(guard, CompositionGuard)
+    # success broken, hold kept: undone, and the warning names only what broke
+    guard.load_state_dict({"reference": {"level_2_success": 3.0, "level_2_hold": 0.0}})
+    with pytest.warns(UserWarning, match=r"dropped level 2's success from 300% to \d+%; the iteration"):
+        assert guarded.run_iteration().undone
+    # hold broken (its reference above the floor), success kept
+    guard.load_state_dict({"reference": {"level_2_success": 0.0, "level_2_hold": 3.0}})
+    with pytest.warns(UserWarning, match=r"dropped level 2's hold from 300% to \d+%; the iteration"):
+        assert guarded.run_iteration().undone and guarded.done

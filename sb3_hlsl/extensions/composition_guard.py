@@ -25,6 +25,8 @@ GUARD_SEED = 12345
 #: measure="expressivity": a level whose phase-start hold share is below this has nothing to keep
 #: (a falling level scores 1e-4 .. 1e-2, and its noise must not undo iterations)
 MIN_GUARDED_HOLD = 0.1
+#: what the guard can watch (``measure``)
+MEASURES = ("success", "expressivity", "both")
 
 
 @register_extension
@@ -46,19 +48,20 @@ class CompositionGuard(Extension):
     phase start (:data:`MIN_GUARDED_HOLD`, a level that already falls) is not guarded. A primitive
     retraining can take level 2's hold from 97% to 0% while its grid still survives from reset
     (issue 23, ``experiments/phase_expressivity.py``), which the success measure does not see. The
-    planner knows CartPole-mod's tasks only.
+    planner knows CartPole-mod's tasks only. ``measure="both"`` undoes an iteration that breaks
+    either: the two measures fail on different seeds (docs/upper-levels.md).
 
     :param share: the least share of the phase-start measure an iteration must keep, in (0, 1].
     :param measure: ``"success"``: level 2's grid success from reset; ``"expressivity"``: the hold
-        expressivity of every level >= 2 trained so far, level by level.
+        expressivity of every level >= 2 trained so far, level by level; ``"both"``: each of these.
     """
 
     name = "composition_guard"
 
     share: float = 0.5
     measure: str = "success"
-    #: the phase-start measure: level 2's success, or per level its hold expressivity
-    _reference: float | dict[int, float] | None = field(default=None, init=False, repr=False, compare=False)
+    #: the phase-start measures by name (``level_2_success``, ``level_L_hold``)
+    _reference: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
     _primitive: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
     _env: BatchEnv | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -66,18 +69,26 @@ class CompositionGuard(Extension):
         if isinstance(self.share, bool) or not isinstance(self.share, int | float) or not 0.0 < self.share <= 1.0:
             raise ExtensionError(f"CompositionGuard.share must be in (0, 1], got {self.share!r}")
         self.share = float(self.share)
-        if self.measure not in ("success", "expressivity"):
+        if self.measure not in MEASURES:
             raise ExtensionError(
-                f"CompositionGuard.measure must be 'success' or 'expressivity', got {self.measure!r}"
+                f"CompositionGuard.measure must be one of {', '.join(map(repr, MEASURES))}, got {self.measure!r}"
             )
+
+    @property
+    def watches_success(self) -> bool:
+        return self.measure in ("success", "both")
+
+    @property
+    def watches_expressivity(self) -> bool:
+        return self.measure in ("expressivity", "both")
 
     def bind(self, trainer: HLSLTrainer) -> None:
         if trainer.hierarchy.n_levels < 2:
             raise ExtensionError("CompositionGuard watches level 2: it needs a hierarchy of at least 2 levels")
-        if self.measure == "expressivity" and trainer.env_template is not None:
+        if self.watches_expressivity and trainer.env_template is not None:
             from sb3_hlsl.planning.expressivity import require_planner_env
 
-            require_planner_env(trainer.env_template, "CompositionGuard(measure='expressivity')", ExtensionError)
+            require_planner_env(trainer.env_template, f"CompositionGuard(measure={self.measure!r})", ExtensionError)
 
     def on_env_change(self) -> None:
         if self._env is not None:
@@ -91,35 +102,38 @@ class CompositionGuard(Extension):
     def on_phase_start(self, trainer: HLSLTrainer, phase: Phase) -> None:
         self._reference = self.measure_now(trainer) if self.guards(trainer, phase) else None
 
-    def measure_now(self, trainer: HLSLTrainer) -> float | dict[int, float]:
-        """The guarded measure of the current model (``measure`` says which)."""
-        return self.level2_success(trainer) if self.measure == "success" else self.hold_expressivity(trainer)
+    def measure_now(self, trainer: HLSLTrainer) -> dict[str, float]:
+        """The guarded measures of the current model by name (``measure`` says which)."""
+        measures: dict[str, float] = {}
+        if self.watches_success:
+            measures["level_2_success"] = self.level2_success(trainer)
+        if self.watches_expressivity:
+            measures.update({f"level_{lv}_hold": x for lv, x in self.hold_expressivity(trainer).items()})
+        return measures
 
     def accept(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> bool:
         if self._reference is None:  # resumed from a checkpoint that kept no reference
             self._reference = self.measure_now(trainer)
         now, reference = self.measure_now(trainer), self._reference
-        if isinstance(now, float):
-            assert isinstance(reference, float)
-            keep = now >= self.share * reference
-            record.log(self.name, "level_2_success", now)
-            what = f"level 2's success from {reference:.0%} to {now:.0%}"
-        else:
-            assert isinstance(reference, dict)
-            broken = [lv for lv, x in now.items()
-                      if reference.get(lv, 0.0) >= MIN_GUARDED_HOLD and x < self.share * reference[lv]]
-            keep = not broken
-            for level, x in now.items():
-                record.log(self.name, f"level_{level}_hold", x)
-            what = ", ".join(f"level {lv}'s hold from {reference[lv]:.0%} to {now[lv]:.0%}" for lv in broken)
-        record.log(self.name, "undone", float(not keep))
-        if not keep:
+        broken = [key for key, x in now.items() if self.guarded(key, reference) and x < self.share * reference[key]]
+        for key, x in now.items():
+            record.log(self.name, key, x)
+        record.log(self.name, "undone", float(bool(broken)))
+        if broken:
+            what = ", ".join(f"{describe(key)} from {reference[key]:.0%} to {now[key]:.0%}" for key in broken)
             warnings.warn(
                 f"phase {trainer.phase_index} (level 1), iteration {trainer.iteration}: the retrained primitives "
                 f"dropped {what}; the iteration was undone (CompositionGuard)",
                 stacklevel=2,
             )
-        return keep
+        return not broken
+
+    @staticmethod
+    def guarded(key: str, reference: Mapping[str, float]) -> bool:
+        """Whether a measure had something to keep at the phase start (a hold share under the floor has not)."""
+        if key not in reference:
+            return False
+        return not key.endswith("_hold") or reference[key] >= MIN_GUARDED_HOLD
 
     def hold_expressivity(self, trainer: HLSLTrainer) -> dict[int, float]:
         """Per level >= 2 trained so far: the planner's hold share (capped at 1), one episode from the guard's seed."""
@@ -145,13 +159,20 @@ class CompositionGuard(Extension):
         return metrics_from_batch(batch, 2, trainer.hierarchy.horizon(2), None).success_rate
 
     def state_dict(self) -> dict[str, Any]:
-        if isinstance(self._reference, dict):
-            return {"reference": None, "reference_levels": {str(k): v for k, v in self._reference.items()}}
-        return {"reference": self._reference}
+        return {"reference": None if self._reference is None else dict(self._reference)}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Also reads the older formats: a float (level 2's success) and ``reference_levels`` (hold shares)."""
         reference, levels = state.get("reference"), state.get("reference_levels")
         if levels is not None:
-            self._reference = {int(k): float(v) for k, v in dict(levels).items()}
+            self._reference = {f"level_{int(k)}_hold": float(v) for k, v in dict(levels).items()}
+        elif isinstance(reference, Mapping):
+            self._reference = {str(k): float(v) for k, v in reference.items()}
         else:
-            self._reference = None if reference is None else float(reference)
+            self._reference = None if reference is None else {"level_2_success": float(reference)}
+
+
+def describe(key: str) -> str:
+    """``level_2_hold`` -> "level 2's hold" (the guard's warning)."""
+    _, level, what = key.split("_", 2)
+    return f"level {level}'s {what}"
