@@ -52,7 +52,7 @@ def test_the_guard_measures_without_touching_the_run_and_is_inert_when_nothing_b
     guard = guarded.extensions[0]
     assert isinstance(guard, CompositionGuard)
     rng_state, gen_state = guarded.rng.bit_generator.state, guarded.generator.get_state()
-    assert guard.level2_success(guarded) == guard.level2_success(guarded)
+    assert guard.level_success(guarded) == guard.level_success(guarded)
     assert guarded.rng.bit_generator.state == rng_state and torch.equal(guarded.generator.get_state(), gen_state)
 
 
@@ -161,3 +161,40 @@ def test_the_guard_on_both_measures_undoes_an_iteration_that_breaks_either():
     guard.load_state_dict({"reference": {"level_2_success": 0.0, "level_2_hold": 3.0}})
     with pytest.warns(UserWarning, match=r"dropped level 2's hold from 300% to \d+%; the iteration"):
         assert guarded.run_iteration().undone and guarded.done
+
+
+LEVEL2_GUARDED_SCHEDULE = [
+    {"level": 1, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 2, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 3, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 2, "iterations": 2, "annealed_iterations": 0, "bootstrap": 3, "initial_epochs": 1, "const_epochs": 1},
+]
+
+
+@pytest.mark.filterwarnings("ignore:.*undone \\(CompositionGuard\\)")  # the tiny level 2 may break level 3 at once
+def test_the_guard_on_bootstrapped_phases_watches_level_3_in_a_level_2_retraining():
+    def three_levels(extensions):
+        torch.manual_seed(0)
+        hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=3))
+        return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(LEVEL2_GUARDED_SCHEDULE, 3),
+                           TrainSettings(**FAST), seed=0, extensions=extensions)
+
+    primitive_only = three_levels([CompositionGuard(0.5)])
+    records = [primitive_only.run_iteration() for _ in range(4)]
+    assert records[3].extension_scalars == {}  # the default guards level-1 phases only
+    trainer = three_levels([CompositionGuard(0.5, phases="bootstrapped")])
+    records = [trainer.run_iteration() for _ in range(4)]
+    assert records[2].extension_scalars == {}  # an unbootstrapped phase is not guarded
+    assert 0.0 <= records[3].extension_scalars["composition_guard/level_3_success"] <= 1.0
+    guard = trainer.extensions[0]
+    assert isinstance(guard, CompositionGuard)
+    guard.load_state_dict({"reference": {"level_3_success": 3.0}})
+    before = weights(trainer)
+    with pytest.warns(UserWarning, match=r"phase 3 \(level 2\), iteration 1: the retrained level 2 dropped "
+                                         r"level 3's success from 300% to \d+%; the iteration was undone"):
+        record = trainer.run_iteration()
+    assert record.undone and trainer.done
+    after = weights(trainer)
+    assert all(torch.equal(before[k], after[k]) for k in before)  # level 2 as before the iteration
+    with pytest.raises(ExtensionError, match="phases must be one of 'primitive', 'bootstrapped', got 'all'"):
+        CompositionGuard(phases="all")

@@ -1,4 +1,4 @@
-"""The composition guard: undo a primitive retraining step that breaks what level 2 composes (not in the paper)."""
+"""The composition guard: undo a retraining step that breaks what the levels above compose (not in the paper)."""
 
 from __future__ import annotations
 
@@ -27,6 +27,8 @@ GUARD_SEED = 12345
 MIN_GUARDED_HOLD = 0.1
 #: what the guard can watch (``measure``)
 MEASURES = ("success", "expressivity", "both")
+#: which bootstrapped phases it guards (``phases``)
+PHASES = ("primitive", "bootstrapped")
 
 
 @register_extension
@@ -51,15 +53,24 @@ class CompositionGuard(Extension):
     planner knows CartPole-mod's tasks only. ``measure="both"`` undoes an iteration that breaks
     either: the two measures fail on different seeds (docs/upper-levels.md).
 
+    ``phases="bootstrapped"`` also guards the level-2 phases bootstrapped on level 3, against
+    level 3 (its grid success, its hold): retraining level 2 changes what level 3's codes compose
+    as retraining level 1 changes level 2's (seed 0's level 3 held 89% after phase 10 and 0% after
+    the level-2 phase 11 with ``measure="both"``).
+
     :param share: the least share of the phase-start measure an iteration must keep, in (0, 1].
     :param measure: ``"success"``: level 2's grid success from reset; ``"expressivity"``: the hold
         expressivity of every level >= 2 trained so far, level by level; ``"both"``: each of these.
+    :param phases: ``"primitive"``: the primitive retrainings (bootstrapped level-1 phases) guard
+        the levels above level 1; ``"bootstrapped"``: every bootstrapped phase guards the levels
+        above its own (in a level-2 phase, ``"success"`` is level 3's grid success).
     """
 
     name = "composition_guard"
 
     share: float = 0.5
     measure: str = "success"
+    phases: str = "primitive"
     #: the phase-start measures by name (``level_2_success``, ``level_L_hold``)
     _reference: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
     _primitive: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
@@ -72,6 +83,10 @@ class CompositionGuard(Extension):
         if self.measure not in MEASURES:
             raise ExtensionError(
                 f"CompositionGuard.measure must be one of {', '.join(map(repr, MEASURES))}, got {self.measure!r}"
+            )
+        if self.phases not in PHASES:
+            raise ExtensionError(
+                f"CompositionGuard.phases must be one of {', '.join(map(repr, PHASES))}, got {self.phases!r}"
             )
 
     @property
@@ -97,24 +112,28 @@ class CompositionGuard(Extension):
         self._primitive = None
 
     def guards(self, trainer: HLSLTrainer, phase: Phase) -> bool:
-        return phase.level == 1 and phase.bootstrap is not None
+        if phase.bootstrap is None:
+            return False
+        return phase.level == 1 or (self.phases == "bootstrapped" and phase.level < trainer.hierarchy.n_levels)
 
     def on_phase_start(self, trainer: HLSLTrainer, phase: Phase) -> None:
-        self._reference = self.measure_now(trainer) if self.guards(trainer, phase) else None
+        self._reference = self.measure_now(trainer, phase) if self.guards(trainer, phase) else None
 
-    def measure_now(self, trainer: HLSLTrainer) -> dict[str, float]:
-        """The guarded measures of the current model by name (``measure`` says which)."""
+    def measure_now(self, trainer: HLSLTrainer, phase: Phase) -> dict[str, float]:
+        """The guarded measures of the current model by name (``measure`` says which), above ``phase``'s level."""
         measures: dict[str, float] = {}
+        above = phase.level + 1
         if self.watches_success:
-            measures["level_2_success"] = self.level2_success(trainer)
+            measures[f"level_{above}_success"] = self.level_success(trainer, above)
         if self.watches_expressivity:
-            measures.update({f"level_{lv}_hold": x for lv, x in self.hold_expressivity(trainer).items()})
+            held = self.hold_expressivity(trainer, lowest=above)
+            measures.update({f"level_{lv}_hold": x for lv, x in held.items()})
         return measures
 
     def accept(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> bool:
         if self._reference is None:  # resumed from a checkpoint that kept no reference
-            self._reference = self.measure_now(trainer)
-        now, reference = self.measure_now(trainer), self._reference
+            self._reference = self.measure_now(trainer, phase)
+        now, reference = self.measure_now(trainer, phase), self._reference
         broken = [key for key, x in now.items() if self.guarded(key, reference) and x < self.share * reference[key]]
         for key, x in now.items():
             record.log(self.name, key, x)
@@ -122,8 +141,9 @@ class CompositionGuard(Extension):
         if broken:
             what = ", ".join(f"{describe(key)} from {reference[key]:.0%} to {now[key]:.0%}" for key in broken)
             warnings.warn(
-                f"phase {trainer.phase_index} (level 1), iteration {trainer.iteration}: the retrained primitives "
-                f"dropped {what}; the iteration was undone (CompositionGuard)",
+                f"phase {trainer.phase_index} (level {phase.level}), iteration {trainer.iteration}: the retrained "
+                f"{'primitives' if phase.level == 1 else f'level {phase.level}'} dropped {what}; the iteration "
+                "was undone (CompositionGuard)",
                 stacklevel=2,
             )
         return not broken
@@ -135,28 +155,28 @@ class CompositionGuard(Extension):
             return False
         return not key.endswith("_hold") or reference[key] >= MIN_GUARDED_HOLD
 
-    def hold_expressivity(self, trainer: HLSLTrainer) -> dict[int, float]:
-        """Per level >= 2 trained so far: the planner's hold share (capped at 1), one episode from the guard's seed."""
+    def hold_expressivity(self, trainer: HLSLTrainer, lowest: int = 2) -> dict[int, float]:
+        """Per level >= ``lowest`` trained so far: the planner's hold share (capped at 1), one episode."""
         from sb3_hlsl.planning import skill_expressivity
         from sb3_hlsl.training.schedule import top_level_trained
 
         top = top_level_trained(trainer.schedule, trainer.phase_index)
-        measured = skill_expressivity(trainer.hierarchy, levels=range(2, top + 1), tasks=["hold"], n_episodes=1,
+        measured = skill_expressivity(trainer.hierarchy, levels=range(lowest, top + 1), tasks=["hold"], n_episodes=1,
                                       seed=GUARD_SEED, primitive_returns=self._primitive)
         if self._primitive is None:
             self._primitive = {"hold": measured["tasks"]["hold"]["primitive_return"]}
         return {int(lv): min(shares["hold"] or 0.0, 1.0) for lv, shares in measured["levels"].items()}
 
-    def level2_success(self, trainer: HLSLTrainer) -> float:
-        """Level-2 success of the current model: its grid's argmax rollouts from the guard's fixed starts."""
+    def level_success(self, trainer: HLSLTrainer, level: int = 2) -> float:
+        """A level's success in the current model: its grid's argmax rollouts from the guard's fixed starts."""
         grid = trainer.grid
         if self._env is None:
             self._env = make_batch_env(trainer.env_template_or_raise(), len(grid), time_limit=False)
         self._env.seed(GUARD_SEED)
         generator = torch.Generator().manual_seed(GUARD_SEED)
-        batch, _ = rollout(trainer.hierarchy, 2, grid, self._env, generator=generator)
+        batch, _ = rollout(trainer.hierarchy, level, grid, self._env, generator=generator)
         trainer.count_env_steps(batch.n_steps)
-        return metrics_from_batch(batch, 2, trainer.hierarchy.horizon(2), None).success_rate
+        return metrics_from_batch(batch, level, trainer.hierarchy.horizon(level), None).success_rate
 
     def state_dict(self) -> dict[str, Any]:
         return {"reference": None if self._reference is None else dict(self._reference)}

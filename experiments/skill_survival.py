@@ -1,0 +1,80 @@
+"""Where a level's survival from reset is lost: the share of reset starts each probe skill survives.
+
+Issue 23's survival goal is the repertoire probe's ``survival_reset`` (:func:`repertoire_metrics`):
+the 4 x 4 percentile grid of :func:`~sb3_hlsl.sampling.selection.latent_grid` (the 1st, 34th, 66th
+and 99th percentiles of N(0, 1) per dimension, so 12 of the 16 codes lie on the grid's rim at
++-2.33), each from 40 reset states, argmax actions, the level's full horizon. This prints that
+share per probe skill as the 4 x 4 grid (rows: the first latent dimension, low to high), and the
+mean over the rim and over the 4 inner codes, on the probe's own reset states (``ProbeConfig``'s
+seed 0), so the mean is the report's ``survival_reset``.
+
+    python experiments/skill_survival.py runs/sweep/seed_1 runs/i23/base_seed4/model.zip \\
+        --json experiments/results/upper_levels/skill_survival.json
+
+A folder stands for its ``model.zip``; a checkpoint (``checkpoints/phase_XX_levelL.zip``) works too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import numpy as np
+import torch
+
+from sb3_hlsl import HLSL
+from sb3_hlsl.envs import make_batch_env
+from sb3_hlsl.evaluation.repertoire import ProbeConfig
+from sb3_hlsl.sampling.rollout import rollout
+from sb3_hlsl.sampling.selection import latent_grid
+
+
+def skill_survival(path: pathlib.Path, level: int, config: ProbeConfig) -> np.ndarray:
+    """(n_points, n_points): the share of the probe's reset starts each probe skill survives."""
+    model = HLSL.load(path)
+    grid = latent_grid(config.n_points, model.hierarchy.latent_dim)  # (K, 2)
+    codes = torch.from_numpy(np.repeat(grid, config.n_starts, axis=0))  # (K * n_starts, 2), as the probe's rows
+    if model.train_env_id is None:
+        raise SystemExit(f"{path} was trained on an unregistered env: the probe needs its id to build the env")
+    env = make_batch_env(model.train_env_id, len(codes), config.seed, time_limit=False)
+    try:
+        batch, _ = rollout(model.hierarchy, level, codes, env)
+    finally:
+        env.close()
+    assert batch.terminated is not None
+    fell = batch.terminated.numpy().reshape(len(grid), config.n_starts)
+    return (1.0 - fell.mean(axis=1)).reshape(config.n_points, config.n_points)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("models", nargs="+", type=pathlib.Path, help="run folders (their model.zip) or .zip files")
+    parser.add_argument("--level", type=int, default=3)
+    parser.add_argument("--json", type=pathlib.Path, default=None)
+    args = parser.parse_args(argv)
+    config = ProbeConfig()
+    if config.n_points < 3:
+        raise SystemExit("the probe grid needs >= 3 points per dimension to have an inside")
+    results = {}
+    for path in args.models:
+        zip_path = path / "model.zip" if path.is_dir() else path
+        if not zip_path.exists():
+            raise SystemExit(f"{zip_path} does not exist: give a run folder with a model.zip, or a .zip")
+        share = skill_survival(zip_path, args.level, config)
+        inner = share[1:-1, 1:-1]
+        rim = np.concatenate([share[0], share[-1], share[1:-1, 0], share[1:-1, -1]])
+        results[str(path)] = {"grid": share.round(4).tolist(), "mean": float(share.mean()),
+                              "inner": float(inner.mean()), "rim": float(rim.mean())}
+        print(f"{path}  level {args.level}: survival {share.mean():.0%} (inner {inner.mean():.0%}, "
+              f"rim {rim.mean():.0%})")
+        for row in share:
+            print("    " + "  ".join(f"{x:4.0%}" for x in row))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"level": args.level, "n_starts": config.n_starts, "seed": config.seed,
+                                         "models": results}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
