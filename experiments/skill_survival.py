@@ -12,6 +12,7 @@ seed 0), so the mean is the report's ``survival_reset``.
         --json experiments/results/upper_levels/skill_survival.json
 
 A folder stands for its ``model.zip``; a checkpoint (``checkpoints/phase_XX_levelL.zip``) works too.
+``--seed 1000 --starts 20`` measures on other starts than the report's, e.g. to select a phase on.
 """
 
 from __future__ import annotations
@@ -30,14 +31,16 @@ from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
 
 
-def skill_survival(path: pathlib.Path, level: int, config: ProbeConfig) -> np.ndarray:
+def skill_survival(path: pathlib.Path, level: int, config: ProbeConfig, env_id: str | None) -> np.ndarray:
     """(n_points, n_points): the share of the probe's reset starts each probe skill survives."""
     model = HLSL.load(path)
     grid = latent_grid(config.n_points, model.hierarchy.latent_dim)  # (K, 2)
     codes = torch.from_numpy(np.repeat(grid, config.n_starts, axis=0))  # (K * n_starts, 2), as the probe's rows
-    if model.train_env_id is None:
-        raise SystemExit(f"{path} was trained on an unregistered env: the probe needs its id to build the env")
-    env = make_batch_env(model.train_env_id, len(codes), config.seed, time_limit=False)
+    env_id = env_id or model.train_env_id
+    if env_id is None:
+        raise SystemExit(f"{path} does not say which env it was trained on (an older save, or an unregistered "
+                         "env): pass --env ID")
+    env = make_batch_env(env_id, len(codes), config.seed, time_limit=False)
     try:
         batch, _ = rollout(model.hierarchy, level, codes, env)
     finally:
@@ -51,9 +54,12 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("models", nargs="+", type=pathlib.Path, help="run folders (their model.zip) or .zip files")
     parser.add_argument("--level", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0, help="reset seed of the probe (0: the report's starts)")
+    parser.add_argument("--starts", type=int, default=40, help="reset starts per probe skill (the report: 40)")
+    parser.add_argument("--env", default=None, help="the env id; default: the one the model says it trained on")
     parser.add_argument("--json", type=pathlib.Path, default=None)
     args = parser.parse_args(argv)
-    config = ProbeConfig()
+    config = ProbeConfig(seed=args.seed, n_starts=args.starts)
     if config.n_points < 3:
         raise SystemExit("the probe grid needs >= 3 points per dimension to have an inside")
     results = {}
@@ -61,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
         zip_path = path / "model.zip" if path.is_dir() else path
         if not zip_path.exists():
             raise SystemExit(f"{zip_path} does not exist: give a run folder with a model.zip, or a .zip")
-        share = skill_survival(zip_path, args.level, config)
+        share = skill_survival(zip_path, args.level, config, args.env)
         inner = share[1:-1, 1:-1]
         rim = np.concatenate([share[0], share[-1], share[1:-1, 0], share[1:-1, -1]])
         results[str(path)] = {"grid": share.round(4).tolist(), "mean": float(share.mean()),
