@@ -11,6 +11,9 @@ copy of the run's ``run.json`` and ``result.json``. ``experiments/upper_levels.p
         --min-level 2 --json experiments/results/upper_levels/selection_default.json
     python experiments/select_phase.py experiments/results/upper_levels/selection_default.json \\
         --out runs/i23/selected_default
+
+With ``--survival`` (a ``skill_survival.py --seed 1000`` JSON of the same checkpoints) a phase's
+score is multiplied by its top level's survival from reset on those starts.
 """
 
 from __future__ import annotations
@@ -18,16 +21,44 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import re
 import shutil
 import subprocess
 from typing import Any
 
 
-def phase_score(shares: dict[str, dict[str, float | None]]) -> float:
+def phase_score(shares: dict[str, dict[str, float | None]], survival: float | None = None) -> float:
     """``best_phase``'s score of one phase (:func:`sb3_hlsl.extensions.best_phase.selection_score`)."""
     from sb3_hlsl.extensions.best_phase import selection_score
 
-    return selection_score(shares)
+    return selection_score(shares, survival)
+
+
+def survival_by_phase(path: str | None) -> dict[tuple[str, int], float]:
+    """``(run folder, phase) -> survival`` from a ``skill_survival.py`` JSON of phase checkpoints."""
+    if path is None:
+        return {}
+    data = json.loads(pathlib.Path(path).read_text())
+    if data.get("seed", 0) == 0:
+        raise SystemExit(f"{path} was measured on the report's own probe starts (seed 0): select on others "
+                         "(skill_survival.py --seed 1000)")
+    out = {}
+    for model, row in data["models"].items():
+        checkpoint = pathlib.Path(model)
+        match = re.fullmatch(r"phase_(\d+)_level\d+\.zip", checkpoint.name)
+        if match is None:
+            raise SystemExit(f"{path}: {model} is not a phase checkpoint (checkpoints/phase_XX_levelL.zip)")
+        out[(str(checkpoint.parent.parent), int(match.group(1)))] = float(row["mean"])
+    return out
+
+
+def phase_survival(survival: dict[tuple[str, int], float], run: str, phase: int) -> float | None:
+    """The phase's survival, None without a ``--survival`` file; a phase the file lacks stops the script."""
+    if not survival:
+        return None
+    if (run, phase) not in survival:
+        raise SystemExit(f"the --survival file has no survival of {run}'s phase {phase}")
+    return survival[(run, phase)]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -35,20 +66,25 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("selection", help="phase_expressivity.py JSON, measured on other reset seeds than 0-2")
     parser.add_argument("--out", required=True)
     parser.add_argument("--min-phase", type=int, default=0, help="candidates: phases from this one on")
+    parser.add_argument("--survival", default=None,
+                        help="skill_survival.py JSON of the phase checkpoints (top level, other starts than the "
+                             "report's): the score is multiplied by the phase's survival")
     args = parser.parse_args(argv)
+    survival = survival_by_phase(args.survival)
     data = json.loads(pathlib.Path(args.selection).read_text())
     if data.get("seed", 0) < 3:
         raise SystemExit(f"{args.selection} was measured on reset seeds {data.get('seed', 0)}..: the report's "
                          "yardstick uses 0-2, so select on others (phase_expressivity.py --seed 1000)")
     out = pathlib.Path(args.out)
-    chosen: dict[str, Any] = {"selection": args.selection, "runs": {}}
+    chosen: dict[str, Any] = {"selection": args.selection, "survival": args.survival, "runs": {}}
     for run, rows in data["runs"].items():
         candidates = [r for r in rows if r["phase"] >= args.min_phase and any(int(lv) >= 3 for lv in r["shares"])]
         if not candidates:
             raise SystemExit(f"{run}: no phase checkpoint with level 3 trained from phase {args.min_phase} on")
-        scored = [(phase_score(r["shares"]), r["phase"], r["level"]) for r in candidates]
+        scored = [(phase_score(r["shares"], phase_survival(survival, run, r["phase"])), r["phase"], r["level"])
+                  for r in candidates]
         score, phase, level = max(scored)
-        final_score = phase_score(candidates[-1]["shares"])
+        final_score = phase_score(candidates[-1]["shares"], phase_survival(survival, run, candidates[-1]["phase"]))
         name = pathlib.Path(run).name
         target = out / name
         target.mkdir(parents=True, exist_ok=True)
@@ -63,7 +99,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{run}: phase {phase} (score {score:.2f}; last phase {candidates[-1]['phase']}: {final_score:.2f})",
               flush=True)
     (out / "selected.json").write_text(json.dumps(chosen, indent=1))
-    print(score_table(data["runs"]))
+    print(score_table(data["runs"]) if not survival else "")
 
 
 def score_table(runs: dict[str, list[dict[str, Any]]]) -> str:

@@ -66,8 +66,53 @@ def test_best_phase_rejects_bad_fields_and_envs_without_planner_tasks():
         BestPhase(tasks=["fly"])
     with pytest.raises(ExtensionError, match="from_phase must be None or a phase index >= 0"):
         BestPhase(from_phase=-1)
+    with pytest.raises(ExtensionError, match="survival must be true or false"):
+        BestPhase(survival="yes")
+    with pytest.raises(ExtensionError, match="survival_starts must be an integer >= 1"):
+        BestPhase(survival=True, survival_starts=0)
     with pytest.raises(ExtensionError, match=r"from_phase=9 is past the schedule's last phase \(4\)"):
         tiny_model(extensions=[BestPhase(from_phase=9)])
     planner_only = r"BestPhase measures with the skill planner, whose tasks are CartPole-mod's; the env batches as"
     with pytest.raises(ExtensionError, match=planner_only + " BatchPendulum"):
         tiny_model("Pendulum-v1", extensions=[BestPhase()])
+
+
+def test_the_selection_score_caps_shares_and_pays_for_falling_skills():
+    from sb3_hlsl.extensions.best_phase import selection_score
+
+    shares = {"1": {"hold": 0.1}, "2": {"hold": 1.4, "goto+10": 0.5}, "3": {"hold": None, "goto+10": 0.7}}
+    assert selection_score(shares) == pytest.approx((1.0 + 0.5 + 0.0 + 0.7) / 4)  # levels >= 2, capped, None = 0
+    assert selection_score(shares, survival=0.5) == pytest.approx(0.5 * selection_score(shares))
+    assert selection_score({"1": {"hold": 1.0}}) == 0.0
+
+
+def test_with_survival_the_score_is_the_planners_times_the_top_levels_survival():
+    from sb3_hlsl.sampling.selection import latent_grid
+
+    model = tiny_model(extensions=[BestPhase(survival=True, survival_starts=3)])
+    while model.trainer.phase_index < 3:
+        model.trainer.run_iteration()
+    best = model.trainer.extensions[0]
+    assert isinstance(best, BestPhase)
+    rng_state, gen_state = model.trainer.rng.bit_generator.state, model.trainer.generator.get_state()
+    steps = model.trainer.env_steps
+    alive = best.top_survival(model.trainer, 3)
+    assert best.top_survival(model.trainer, 3) == alive  # the same starts every time
+    assert model.trainer.env_steps > steps  # its rollouts count as env steps, and draw from no training stream
+    assert model.trainer.rng.bit_generator.state == rng_state
+    assert torch.equal(model.trainer.generator.get_state(), gen_state)
+    # by hand: the probe grid, 3 reset starts each from the extension's seed, argmax, the level's horizon
+    from sb3_hlsl.envs import make_batch_env
+    from sb3_hlsl.sampling.rollout import rollout
+
+    codes = torch.from_numpy(latent_grid(4, 2)).repeat_interleave(3, dim=0)
+    env = make_batch_env("CartPole-mod", len(codes), best.seed, time_limit=False)
+    batch, _ = rollout(model.hierarchy, 3, codes, env)
+    env.close()
+    assert alive == pytest.approx(1.0 - batch.terminated.float().mean().item())
+    records = []
+    while not model.trainer.done:
+        records.append(model.trainer.run_iteration())
+    ends = [r.extension_scalars for r in records if "best_phase/score" in r.extension_scalars]
+    assert len(ends) == 2 and all(0.0 <= e["best_phase/survival"] <= 1.0 for e in ends)
+    assert all(e["best_phase/score"] <= e["best_phase/survival"] + 1e-12 for e in ends)  # a share <= 1, times it

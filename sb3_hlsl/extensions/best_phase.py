@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import torch
 
 from sb3_hlsl.extensions.base import Extension, ExtensionError, is_int_at_least, register_extension
@@ -15,14 +16,20 @@ if TYPE_CHECKING:
     from sb3_hlsl.training.schedule import Phase
     from sb3_hlsl.training.trainer import HLSLTrainer
 
+#: probe grid points per latent dimension of ``survival`` (the repertoire probe's, ``ProbeConfig.n_points``)
+PROBE_POINTS = 4
 
-def selection_score(shares: Mapping[str, Mapping[str, float | None]]) -> float:
+
+def selection_score(shares: Mapping[str, Mapping[str, float | None]], survival: float | None = None) -> float:
     """``{level: {task: share}}`` -> the mean over levels >= 2 and tasks of min(share, 1) (None counts 0).
 
     The cap keeps one task from buying another; ``experiments/select_phase.py`` scores saved phases with it.
+    With ``survival`` (the top level's share of probe rollouts that survive from reset, in [0, 1]) the
+    mean is multiplied by it: a phase whose skills fall pays for it whatever the planner gets out of them.
     """
     values = [min(v or 0.0, 1.0) for level, tasks in shares.items() if int(level) >= 2 for v in tasks.values()]
-    return sum(values) / len(values) if values else 0.0
+    score = sum(values) / len(values) if values else 0.0
+    return score if survival is None else score * survival
 
 
 @register_extension
@@ -40,15 +47,26 @@ class BestPhase(Extension):
     made on the starts it is judged on. Ties go to the later phase. The measurement touches none
     of the trainer's random streams: every phase trains exactly as without the extension.
 
+    With ``survival=True`` the score is multiplied by the top level's survival from reset: the share
+    of the repertoire probe's grid (:func:`~sb3_hlsl.sampling.selection.latent_grid`, 4 x 4, the 1st
+    to the 99th percentile) that does not fall within its horizon, each code from ``survival_starts``
+    reset states seeded from ``seed`` (the report's probe uses seed 0). The planner scores what the
+    skills can do; survival adds whether they stay up, which the planner does not see (it picks the
+    codes that do): on seeds 0-4 the best phase by expressivity alone left level 3's survival >= 95%
+    on 2 seeds, this on 4 (docs/upper-levels.md).
+
     The planner knows CartPole-mod's tasks only: other envs get a clear error.
 
-    Logs at the end of every phase it scores: ``score``, ``best_score`` and ``best_phase``.
+    Logs at the end of every phase it scores: ``score``, ``best_score`` and ``best_phase``, and with
+    ``survival`` the phase's ``survival``.
 
     :param from_phase: the first schedule phase whose end is a candidate; None: the first phase
         that trains the top level (before it the hierarchy has no top level to judge).
     :param episodes: planner episodes per task (>= 1).
     :param seed: the first reset seed of the planner's episodes.
     :param tasks: expressivity tasks (names of :data:`~sb3_hlsl.planning.EXPRESSIVITY_TASKS`).
+    :param survival: multiply the score by the top level's survival from reset.
+    :param survival_starts: reset states per probe code of the survival measurement (>= 1).
     """
 
     name = "best_phase"
@@ -57,10 +75,13 @@ class BestPhase(Extension):
     episodes: int = 1
     seed: int = 1000
     tasks: list[str] = field(default_factory=lambda: ["hold", "goto+10", "goto-10"])
+    survival: bool = False
+    survival_starts: int = 20
     _best: tuple[float, int, dict[str, torch.Tensor]] | None = field(
         default=None, init=False, repr=False, compare=False
     )
     _primitive: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
+    _survival: float = field(default=0.0, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         from sb3_hlsl.planning.expressivity import EXPRESSIVITY_TASKS
@@ -78,6 +99,10 @@ class BestPhase(Extension):
                 f"BestPhase.tasks must be a non-empty list of {sorted(EXPRESSIVITY_TASKS)}, got {self.tasks!r}"
             )
         self.tasks = list(self.tasks)
+        if not isinstance(self.survival, bool):
+            raise ExtensionError(f"BestPhase.survival must be true or false, got {self.survival!r}")
+        if not is_int_at_least(self.survival_starts, 1):
+            raise ExtensionError(f"BestPhase.survival_starts must be an integer >= 1, got {self.survival_starts!r}")
 
     def bind(self, trainer: HLSLTrainer) -> None:
         if trainer.hierarchy.n_levels < 2:
@@ -113,7 +138,25 @@ class BestPhase(Extension):
         )
         if self._primitive is None:
             self._primitive = {t: measured["tasks"][t]["primitive_return"] for t in self.tasks}
-        return selection_score(measured["levels"])
+        return selection_score(measured["levels"], self.top_survival(trainer, trained) if self.survival else None)
+
+    def top_survival(self, trainer: HLSLTrainer, level: int) -> float:
+        """The share of the probe grid's rollouts of ``level`` from reset that survive its horizon (argmax)."""
+        from sb3_hlsl.envs import make_batch_env
+        from sb3_hlsl.sampling.rollout import rollout
+        from sb3_hlsl.sampling.selection import latent_grid
+
+        grid = latent_grid(PROBE_POINTS, trainer.hierarchy.latent_dim)  # (16, latent)
+        codes = torch.from_numpy(np.repeat(grid, self.survival_starts, axis=0))  # (16 * starts, latent)
+        env = make_batch_env(trainer.env_template_or_raise(), len(codes), self.seed, time_limit=False)
+        try:
+            batch, _ = rollout(trainer.hierarchy, level, codes, env)
+        finally:
+            env.close()
+        trainer.count_env_steps(batch.n_steps)
+        assert batch.terminated is not None
+        self._survival = float(1.0 - batch.terminated.float().mean())
+        return self._survival
 
     def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
         last_iteration = trainer.iteration == phase.iterations - 1
@@ -124,6 +167,8 @@ class BestPhase(Extension):
             weights = {k: v.detach().clone() for k, v in trainer.hierarchy.state_dict().items()}
             self._best = (score, trainer.phase_index, weights)
         record.log(self.name, "score", score)
+        if self.survival:
+            record.log(self.name, "survival", self._survival)
         record.log(self.name, "best_score", self._best[0])
         record.log(self.name, "best_phase", self._best[1])
         if trainer.phase_index == len(trainer.schedule) - 1 and self._best[1] != trainer.phase_index:
