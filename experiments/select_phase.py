@@ -34,22 +34,38 @@ def phase_score(shares: dict[str, dict[str, float | None]], survival: float | No
     return selection_score(shares, survival)
 
 
-def survival_by_phase(path: str | None) -> dict[tuple[str, int], float]:
-    """``(run folder, phase) -> survival`` from a ``skill_survival.py`` JSON of phase checkpoints."""
-    if path is None:
-        return {}
-    data = json.loads(pathlib.Path(path).read_text())
-    if data.get("seed", 0) == 0:
-        raise SystemExit(f"{path} was measured on the report's own probe starts (seed 0): select on others "
-                         "(skill_survival.py --seed 1000)")
+def survival_by_phase(paths: list[str]) -> dict[tuple[str, int], float]:
+    """``(run folder, phase) -> survival`` from ``skill_survival.py`` JSONs of phase checkpoints."""
     out = {}
-    for model, row in data["models"].items():
-        checkpoint = pathlib.Path(model)
-        match = re.fullmatch(r"phase_(\d+)_level\d+\.zip", checkpoint.name)
-        if match is None:
-            raise SystemExit(f"{path}: {model} is not a phase checkpoint (checkpoints/phase_XX_levelL.zip)")
-        out[(str(checkpoint.parent.parent), int(match.group(1)))] = float(row["mean"])
+    for path in paths:
+        data = json.loads(pathlib.Path(path).read_text())
+        if data.get("seed", 0) == 0:
+            raise SystemExit(f"{path} was measured on the report's own probe starts (seed 0): select on others "
+                             "(skill_survival.py --seed 1000)")
+        for model, row in data["models"].items():
+            checkpoint = pathlib.Path(model)
+            match = re.fullmatch(r"phase_(\d+)_level\d+\.zip", checkpoint.name)
+            if match is None:
+                raise SystemExit(f"{path}: {model} is not a phase checkpoint (checkpoints/phase_XX_levelL.zip)")
+            out[(str(checkpoint.parent.parent), int(match.group(1)))] = float(row["mean"])
     return out
+
+
+def read_selection(paths: list[str], runs: list[str] | None) -> dict[str, list[dict[str, Any]]]:
+    """The phase rows of every run in the ``phase_expressivity.py`` JSONs (only ``runs``, in that order, if given)."""
+    found: dict[str, list[dict[str, Any]]] = {}
+    for path in paths:
+        data = json.loads(pathlib.Path(path).read_text())
+        if data.get("seed", 0) < 3:
+            raise SystemExit(f"{path} was measured on reset seeds {data.get('seed', 0)}..: the report's "
+                             "yardstick uses 0-2, so select on others (phase_expressivity.py --seed 1000)")
+        found.update(data["runs"])
+    if runs is None:
+        return found
+    missing = [run for run in runs if run not in found]
+    if missing:
+        raise SystemExit(f"no selection measurement of {', '.join(missing)} in {', '.join(paths)}")
+    return {run: found[run] for run in runs}
 
 
 def phase_survival(survival: dict[tuple[str, int], float], run: str, phase: int) -> float | None:
@@ -63,21 +79,20 @@ def phase_survival(survival: dict[tuple[str, int], float], run: str, phase: int)
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("selection", help="phase_expressivity.py JSON, measured on other reset seeds than 0-2")
+    parser.add_argument("selection", nargs="+",
+                        help="phase_expressivity.py JSONs, measured on other reset seeds than 0-2")
+    parser.add_argument("--runs", nargs="+", default=None, help="only these runs of the JSONs (run folders)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--min-phase", type=int, default=0, help="candidates: phases from this one on")
-    parser.add_argument("--survival", default=None,
+    parser.add_argument("--survival", nargs="+", default=[],
                         help="skill_survival.py JSON of the phase checkpoints (top level, other starts than the "
                              "report's): the score is multiplied by the phase's survival")
     args = parser.parse_args(argv)
     survival = survival_by_phase(args.survival)
-    data = json.loads(pathlib.Path(args.selection).read_text())
-    if data.get("seed", 0) < 3:
-        raise SystemExit(f"{args.selection} was measured on reset seeds {data.get('seed', 0)}..: the report's "
-                         "yardstick uses 0-2, so select on others (phase_expressivity.py --seed 1000)")
+    selection = read_selection(args.selection, args.runs)
     out = pathlib.Path(args.out)
     chosen: dict[str, Any] = {"selection": args.selection, "survival": args.survival, "runs": {}}
-    for run, rows in data["runs"].items():
+    for run, rows in selection.items():
         candidates = [r for r in rows if r["phase"] >= args.min_phase and any(int(lv) >= 3 for lv in r["shares"])]
         if not candidates:
             raise SystemExit(f"{run}: no phase checkpoint with level 3 trained from phase {args.min_phase} on")
@@ -99,7 +114,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{run}: phase {phase} (score {score:.2f}; last phase {candidates[-1]['phase']}: {final_score:.2f})",
               flush=True)
     (out / "selected.json").write_text(json.dumps(chosen, indent=1))
-    print(score_table(data["runs"]) if not survival else "")
+    print(score_table(selection) if not survival else "")
 
 
 def score_table(runs: dict[str, list[dict[str, Any]]]) -> str:
