@@ -22,32 +22,20 @@ import json
 import pathlib
 
 import numpy as np
-import torch
 
 from sb3_hlsl import HLSL
-from sb3_hlsl.envs import make_batch_env
-from sb3_hlsl.evaluation.repertoire import ProbeConfig
-from sb3_hlsl.sampling.rollout import rollout
-from sb3_hlsl.sampling.selection import latent_grid
+from sb3_hlsl.evaluation.repertoire import ProbeConfig, probe_survival
 
 
 def skill_survival(path: pathlib.Path, level: int, config: ProbeConfig, env_id: str | None) -> np.ndarray:
     """(n_points, n_points): the share of the probe's reset starts each probe skill survives."""
     model = HLSL.load(path)
-    grid = latent_grid(config.n_points, model.hierarchy.latent_dim)  # (K, 2)
-    codes = torch.from_numpy(np.repeat(grid, config.n_starts, axis=0))  # (K * n_starts, 2), as the probe's rows
     env_id = env_id or model.train_env_id
     if env_id is None:
         raise SystemExit(f"{path} does not say which env it was trained on (an older save, or an unregistered "
                          "env): pass --env ID")
-    env = make_batch_env(env_id, len(codes), config.seed, time_limit=False)
-    try:
-        batch, _ = rollout(model.hierarchy, level, codes, env)
-    finally:
-        env.close()
-    assert batch.terminated is not None
-    fell = batch.terminated.numpy().reshape(len(grid), config.n_starts)
-    return (1.0 - fell.mean(axis=1)).reshape(config.n_points, config.n_points)
+    survived, _ = probe_survival(model.hierarchy, level, env_id, config.n_points, config.n_starts, config.seed)
+    return survived.mean(axis=1).reshape(config.n_points, config.n_points)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -71,6 +71,7 @@ __all__ = [
     "locomotion_features",
     "mutual_information",
     "n_eff",
+    "probe_survival",
     "repertoire_metrics",
 ]
 
@@ -268,6 +269,33 @@ def _box_grid(points: int, latent_dim: int, latent_scale: float) -> np.ndarray:
     axis = np.linspace(-1.0, 1.0, points)
     axes = np.meshgrid(*([axis] * latent_dim), indexing="ij")
     return latent_scale * np.stack(axes, axis=-1).reshape(-1, latent_dim)
+
+
+@torch.no_grad()
+def probe_survival(
+    hierarchy: SkillHierarchy,
+    level: int,
+    env: gym.Env | str | EnvFactory,
+    n_points: int = 4,
+    n_starts: int = 40,
+    seed: int = 0,
+) -> tuple[np.ndarray, int]:
+    """Which of the probe grid's rollouts from reset survive the level's horizon: (K, n_starts) bool, env steps.
+
+    The rows of :func:`repertoire_metrics`' probe alone: :func:`latent_grid`'s ``n_points^latent``
+    codes, each from ``n_starts`` reset states of ``make_batch_env(env, K * n_starts, seed)``, argmax,
+    so with the defaults ``survived.mean()`` is the report's ``survival_reset``. ``BestPhase(survival=True)``
+    and ``experiments/skill_survival.py`` measure with it on other seeds.
+    """
+    grid = latent_grid(n_points, hierarchy.latent_dim)  # (K, latent)
+    codes = torch.from_numpy(np.repeat(grid, n_starts, axis=0))  # (K * n_starts, latent): row r is code r // n_starts
+    batch_env = make_batch_env(env, len(codes), seed, time_limit=False)
+    try:
+        batch, _ = rollout(hierarchy, level, codes, batch_env)
+    finally:
+        batch_env.close()
+    assert batch.terminated is not None
+    return ~batch.terminated.numpy().reshape(len(grid), n_starts), int(batch.n_steps)
 
 
 @torch.no_grad()

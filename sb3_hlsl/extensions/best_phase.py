@@ -6,7 +6,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import torch
 
 from sb3_hlsl.extensions.base import Extension, ExtensionError, is_int_at_least, register_extension
@@ -15,9 +14,6 @@ if TYPE_CHECKING:
     from sb3_hlsl.training.records import IterationRecord
     from sb3_hlsl.training.schedule import Phase
     from sb3_hlsl.training.trainer import HLSLTrainer
-
-#: probe grid points per latent dimension of ``survival`` (the repertoire probe's, ``ProbeConfig.n_points``)
-PROBE_POINTS = 4
 
 
 def selection_score(shares: Mapping[str, Mapping[str, float | None]], survival: float | None = None) -> float:
@@ -142,20 +138,12 @@ class BestPhase(Extension):
 
     def top_survival(self, trainer: HLSLTrainer, level: int) -> float:
         """The share of the probe grid's rollouts of ``level`` from reset that survive its horizon (argmax)."""
-        from sb3_hlsl.envs import make_batch_env
-        from sb3_hlsl.sampling.rollout import rollout
-        from sb3_hlsl.sampling.selection import latent_grid
+        from sb3_hlsl.evaluation.repertoire import probe_survival
 
-        grid = latent_grid(PROBE_POINTS, trainer.hierarchy.latent_dim)  # (16, latent)
-        codes = torch.from_numpy(np.repeat(grid, self.survival_starts, axis=0))  # (16 * starts, latent)
-        env = make_batch_env(trainer.env_template_or_raise(), len(codes), self.seed, time_limit=False)
-        try:
-            batch, _ = rollout(trainer.hierarchy, level, codes, env)
-        finally:
-            env.close()
-        trainer.count_env_steps(batch.n_steps)
-        assert batch.terminated is not None
-        self._survival = float(1.0 - batch.terminated.float().mean())
+        survived, steps = probe_survival(trainer.hierarchy, level, trainer.env_template_or_raise(),
+                                         n_starts=self.survival_starts, seed=self.seed)
+        trainer.count_env_steps(steps)
+        self._survival = float(survived.mean())
         return self._survival
 
     def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
