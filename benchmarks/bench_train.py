@@ -8,7 +8,9 @@ Usage::
     python benchmarks/bench_train.py --seed 0 --lstm reference        # the plain autograd LSTM
 
 It runs exactly what a user runs, ``HLSL("CartPole-mod", seed=s).learn()`` with every default
-(``n_threads`` included: the thread count is HLSL's, not this script's), and times it from
+(``n_threads`` included: the thread count is HLSL's, not this script's; CartPole-mod's recipe of
+extensions too: ``--reference`` runs the paper's algorithm, which the timings in
+docs/benchmarks.md before 2026-12-18 measured), and times it from
 outside with an SB3 callback that sees every iteration's record. Per phase it prints wall and
 process CPU time, the sampling / gradient split, env steps and gradient steps; at the end the
 wall and CPU per level, gradient steps per second, peak memory, and every level's skill metrics
@@ -33,7 +35,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.model import lstm
-from sb3_hlsl.runs.overrides import OverrideError, add_override_arguments, apply_overrides
+from sb3_hlsl.runs.overrides import OverrideError, add_override_arguments, apply_overrides, starting_extensions
 from sb3_hlsl.sampling.selection import latent_grid
 from sb3_hlsl.training.diagnostics import DEFAULT_GRID_POINTS, skill_metrics
 from sb3_hlsl.training.trainer import IterationRecord
@@ -96,7 +98,7 @@ def main() -> None:
                         help="size the grid with sb3_hlsl.training.env_scaling.env_scaled_kwargs (for slow envs)")
     parser.add_argument("--grid", type=int, default=None,
                         help="grid_points_per_dim (pins the env-scaled grid, whose speed probe is noisy)")
-    add_override_arguments(parser)  # --set FIELD=VALUE and --extension NAME, as in `sb3-hlsl train`
+    add_override_arguments(parser)  # --set FIELD=VALUE, --extension NAME and --reference, as in `sb3-hlsl train`
     args = parser.parse_args()
     lstm.set_lstm_backend(args.lstm)
     if args.lstm == "cpp":
@@ -114,13 +116,16 @@ def main() -> None:
     if args.grid is not None:
         scaled = {"grid_points_per_dim": args.grid}
     try:
-        kwargs = apply_overrides({"schedule": args.schedule, **scaled}, args.overrides, args.extensions)
+        recipe = starting_extensions(env, 3, args.schedule, args.reference)  # as `sb3-hlsl train` starts
+        kwargs = apply_overrides({"schedule": args.schedule, **scaled, "extensions": recipe}, args.overrides,
+                                 args.extensions)
     except OverrideError as err:
         parser.error(str(err))
     model = HLSL(env, seed=args.seed, **kwargs)
     print(f"python {platform.python_version()}, torch {torch.__version__}, cpus {os.cpu_count()}, "
           f"HLSL n_threads {model.n_threads} (torch default {torch.get_num_threads()}), LSTM backend {args.lstm}, "
-          f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}"
+          f"torch.compile: no, env {args.env}, seed {args.seed}, schedule {args.schedule}, extensions "
+          f"{[c['name'] for c in model.extensions_config] or 'none (the paper)'}"
           + (f", settings {args.overrides}" if args.overrides else ""), flush=True)
     timer = PhaseTimer()
     t0, c0 = time.perf_counter(), time.process_time()
@@ -154,7 +159,7 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"env": args.env, "make_kwargs": args.make_kwargs, "scaled": scaled, "settings": args.overrides,
-                       "extensions": args.extensions,
+                       "extensions": model.extensions_config,
                        "seed": args.seed, "lstm": args.lstm, "torch": torch.__version__,
                        "threads": model.n_threads,
                        "total_s": wall, "cpu_s": cpu, "peak_rss_mb": peak_mb, "env_steps": model.num_timesteps,

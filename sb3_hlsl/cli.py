@@ -4,7 +4,7 @@
 
     sb3-hlsl train  [--env CartPole-mod] [--seed 0] [--out runs/NAME] [--levels 3]
                     [--schedule default|quick] [--set FIELD=VALUE ...] [--extension NAME ...]
-                    [--resume] [--force] [--no-progress]
+                    [--reference] [--resume] [--force] [--no-progress]
     sb3-hlsl train  --seeds 0 1 2 3 [--workers N] [--backend process|ray] [--ray-address ADDR]
                     [--select METRIC] [--out runs/NAME] [--resume] [--force] ...
     sb3-hlsl report MODEL.zip [--out DIR] [--grid 20] [--env ID]
@@ -298,11 +298,13 @@ def _progress_available() -> bool:
 
 
 def _run_spec(args: argparse.Namespace, env_id: str, seed: int) -> RunSpec:
-    from sb3_hlsl.runs.overrides import OverrideError, apply_overrides
+    from sb3_hlsl.runs.overrides import OverrideError, apply_overrides, starting_extensions
 
     base: dict[str, Any] = {"n_levels": args.levels, "schedule": args.schedule}
     if args.grid_points is not None:
         base["grid_points_per_dim"] = args.grid_points
+    # The env's recipe, resolved here so that run.json names what trains and --set edits it.
+    base["extensions"] = starting_extensions(env_id, args.levels, args.schedule, args.reference)
     try:
         hlsl_kwargs = apply_overrides(base, args.overrides, args.extensions)
     except OverrideError as err:
@@ -314,8 +316,9 @@ def _run_spec(args: argparse.Namespace, env_id: str, seed: int) -> RunSpec:
 def _cmd_train(args: argparse.Namespace) -> int:
     from sb3_hlsl.runs.sweep import holds_sweep, read_sweep_file
 
-    if args.resume and (args.overrides or args.extensions):
-        raise CLIError("--set and --extension start a run; --resume continues one with its own settings: drop them, "
+    if args.resume and (args.overrides or args.extensions or args.reference):
+        raise CLIError("--set, --extension and --reference start a run; --resume continues one with its own "
+                       "settings: drop them, "
                        "or start over with --force")
     if args.seeds is None and args.resume and args.out is not None and holds_sweep(args.out):
         args.seeds = read_sweep_file(args.out).get("seeds") or None  # --resume of a sweep: its own seeds

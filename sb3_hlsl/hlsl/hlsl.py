@@ -36,6 +36,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
 from sb3_hlsl.envs.descriptor import env_descriptor
 from sb3_hlsl.extensions import Extension, extensions_from_config, extensions_to_config, split_legacy_settings
+from sb3_hlsl.extensions.recipes import RECOMMENDED, resolve_extensions
 from sb3_hlsl.hlsl.callbacks import HLSLProgressBar, SB3Hooks
 from sb3_hlsl.hlsl.checks import check_env_spaces, check_hlsl_zip, check_spaces
 from sb3_hlsl.hlsl.config import flat_form_doc, resolve_configs
@@ -59,7 +60,9 @@ class HLSL(BaseAlgorithm):
 
     Trains, with no reward, one recurrent VAE per level whose decoder is a skill policy
     pi_L(a | z, s); a level-L skill picks a level-(L-1) skill every ``chunk_length**(L-1)`` steps.
-    Every default is the paper's / reference implementation's value (docs/algorithm.md).
+    Every default is the paper's / reference implementation's value (docs/algorithm.md), but one:
+    on CartPole-mod's default schedule the model trains with a measured recipe of two extensions
+    (``extensions``); ``extensions=None`` trains the paper's algorithm.
 
     The hyper-parameters have one home each: the architecture in
     :class:`~sb3_hlsl.model.config.HierarchyConfig`, the algorithm in
@@ -83,7 +86,10 @@ class HLSL(BaseAlgorithm):
         :class:`~sb3_hlsl.training.schedule.Phase` (or dicts).
     :param extensions: options beyond the paper (:mod:`sb3_hlsl.extensions`), e.g.
         ``[FreeBits(1.0, top_level=2), CompositionGuard(0.5)]`` (or their config dicts); saved with the
-        model. None: the paper's algorithm.
+        model. "recommended" (the default): the env's measured recipe
+        (:func:`~sb3_hlsl.extensions.recommended_extensions`): on CartPole-mod's default schedule the
+        composition guard on both measures and the best phase with survival (issue 23,
+        docs/upper-levels.md), elsewhere none. None (or ``[]``): the paper's algorithm.
     :param checkpoint_dir: folder for a checkpoint after every phase (``phase_XX_levelL.zip`` and
         ``latest.zip``), for the last good model on divergence and for an interrupted run. None:
         no per-phase checkpoints (an interrupt then saves ``hlsl_interrupted.zip`` in the cwd).
@@ -121,7 +127,7 @@ class HLSL(BaseAlgorithm):
         hierarchy: HierarchyConfig | None = None,
         settings: TrainSettings | None = None,
         schedule: str | ScheduleConfig | Sequence[Phase | dict[str, Any]] = "default",
-        extensions: Sequence[Extension | dict[str, Any]] | None = None,
+        extensions: str | Sequence[Extension | dict[str, Any]] | None = RECOMMENDED,
         checkpoint_dir: str | os.PathLike | None = None,
         log_gradient_steps: bool = True,
         log_repertoire: bool = True,
@@ -162,8 +168,13 @@ class HLSL(BaseAlgorithm):
         # overwrites the dicts afterwards, so its settings must come from them.
         self._new_settings: TrainSettings | None = train_settings if _init_setup_model else None
         self.schedule = resolve_schedule(schedule, hierarchy_config.n_levels)
+        if isinstance(extensions, str) and extensions != RECOMMENDED:
+            resolve_extensions(extensions, None, hierarchy_config.n_levels, schedule)  # raises: names the choices
         # Saved in the zip as config dicts; the trainer builds the extension objects from them.
-        self.extensions_config: list[dict[str, Any]] = extensions_to_config(extensions_from_config(extensions))
+        # "recommended" is resolved below, once the env is wrapped (a loaded model's come from its zip).
+        self.extensions_config: list[dict[str, Any]] = (
+            [] if isinstance(extensions, str) else extensions_to_config(extensions_from_config(extensions))
+        )
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
         self.log_repertoire = log_repertoire
@@ -191,6 +202,10 @@ class HLSL(BaseAlgorithm):
             check_spaces(self.observation_space, self.action_space)
         #: the registered id of the env the model was trained on (saved; what ``sb3-hlsl report`` measures on)
         self.train_env_id: str | None = _registered_id(self.env)
+        if _init_setup_model and isinstance(extensions, str):
+            self.extensions_config = extensions_to_config(
+                resolve_extensions(extensions, self._env_template(), hierarchy_config.n_levels, schedule)
+            )
         if _init_setup_model:
             self._setup_model()
 

@@ -35,6 +35,7 @@ __all__ = [
     "DEFAULT_EXPRESSIVITY_TASKS",
     "EXPRESSIVITY_TASKS",
     "expressivity_steps",
+    "has_planner_tasks",
     "require_planner_env",
     "skill_expressivity",
 ]
@@ -49,20 +50,30 @@ EXPRESSIVITY_TASKS: dict[str, Callable[[], PlanningTask]] = {
 DEFAULT_EXPRESSIVITY_TASKS = ("hold", "goto+10", "goto-10")
 
 
+def _planner_batch_class(env: Any) -> type:
+    from sb3_hlsl.envs import make_batch_env
+
+    probe = make_batch_env(env, 1, time_limit=False)
+    probe.close()
+    return type(probe)
+
+
+def has_planner_tasks(env: Any) -> bool:
+    """Whether ``env`` (an env, id or factory) is CartPole-mod, the one env with planner tasks."""
+    from sb3_hlsl.envs.cartpole_batch import BatchCartPoleMod
+
+    return issubclass(_planner_batch_class(env), BatchCartPoleMod)
+
+
 def require_planner_env(env: Any, who: str, error: type[ValueError] = ValueError) -> None:
     """Raise ``error`` unless ``env`` (an env, id or factory) is CartPole-mod, the one env with planner tasks.
 
     ``who`` names the caller in the message (an extension that measures with the planner).
     """
-    from sb3_hlsl.envs import make_batch_env
-    from sb3_hlsl.envs.cartpole_batch import BatchCartPoleMod
-
-    probe = make_batch_env(env, 1, time_limit=False)
-    probe.close()
-    if not isinstance(probe, BatchCartPoleMod):
+    if not has_planner_tasks(env):
         raise error(
             f"{who} measures with the skill planner, whose tasks are CartPole-mod's; the env "
-            f"batches as {type(probe).__name__}. Train without it on this env"
+            f"batches as {_planner_batch_class(env).__name__}. Train without it on this env"
         )
 
 

@@ -277,8 +277,9 @@ def open_run(
         (folder / MODEL_FILE).unlink(missing_ok=True)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / RUN_FILE).write_text(json.dumps(spec.run_json(), indent=2) + "\n")
+    extensions = ", ".join(c["name"] for c in model.extensions_config) or "none, the paper's algorithm"
     log(f"training HLSL on {spec.env_id} (seed {spec.seed}, {spec.n_levels} levels, {spec.schedule_name} schedule: "
-        f"{len(model.schedule)} phases) in {folder}")
+        f"{len(model.schedule)} phases; extensions: {extensions}) in {folder}")
     return model
 
 

@@ -7,6 +7,10 @@ Three kinds of names, one syntax:
 - ``--set free_bits.nats=1.0``: a field of a registered extension, which the run then uses
   (``--extension composition_guard`` adds one with its defaults).
 
+The extensions start from the env's recipe (:func:`~sb3_hlsl.extensions.recommended_extensions`:
+on CartPole-mod's default schedule the composition guard and the best phase), which ``--set`` and
+``--extension`` edit; ``--reference`` starts from none, the paper's algorithm.
+
 Values are read as JSON where they parse (``16``, ``1e-3``, ``true``, ``null``, ``[4, 7]``), as
 ``true``/``false``/``none`` in any case, and as plain strings otherwise; the dataclasses then
 check them, so a wrong value is the same clear error as in Python.
@@ -27,7 +31,9 @@ from sb3_hlsl.model.config import HierarchyConfig
 from sb3_hlsl.training.schedule import ScheduleConfig
 from sb3_hlsl.training.settings import TrainSettings
 
-__all__ = ["OverrideError", "add_override_arguments", "apply_overrides", "known_names", "parse_value"]
+__all__ = [
+    "OverrideError", "add_override_arguments", "apply_overrides", "known_names", "parse_value", "starting_extensions",
+]
 
 _SCHEDULE_FIELDS = tuple(f.name for f in dataclasses.fields(ScheduleConfig) if f.name != "name")
 
@@ -76,6 +82,7 @@ def apply_overrides(
     ``hlsl_kwargs["schedule"]`` as a ScheduleConfig dict (a name alone stays a name).
     """
     out = dict(hlsl_kwargs)
+    listed = "extensions" in out  # a list given (a recipe, or [] for the paper's algorithm) stays a list
     configs: dict[str, dict[str, Any]] = {c["name"]: dict(c) for c in out.pop("extensions", None) or []}
     schedule = out.get("schedule", "default")
     schedule_fields: dict[str, Any] = {} if isinstance(schedule, str) else dict(schedule)
@@ -114,10 +121,17 @@ def apply_overrides(
     if schedule_fields:
         base = {"name": schedule} if isinstance(schedule, str) else {}
         out["schedule"] = {**base, **schedule_fields}
-    if configs:
+    if configs or listed:
         out["extensions"] = list(configs.values())
     _check(out)
     return out
+
+
+def starting_extensions(env: Any, n_levels: int, schedule: Any, reference: bool = False) -> list[dict[str, Any]]:
+    """The extensions ``--set`` and ``--extension`` edit: none with ``--reference``, else the env's recipe."""
+    from sb3_hlsl.extensions import extensions_to_config, recommended_extensions
+
+    return [] if reference else extensions_to_config(recommended_extensions(env, n_levels, schedule))
 
 
 def _check(kwargs: Mapping[str, Any]) -> None:
@@ -147,3 +161,7 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
                           "--set free_bits.top_level=2")
     settings.add_argument("--extension", action="append", default=[], metavar="NAME", dest="extensions",
                           help="use an extension with its default fields, e.g. --extension composition_guard")
+    settings.add_argument("--reference", action="store_true",
+                          help="the paper's algorithm: start from no extensions instead of the env's recipe "
+                          "(CartPole-mod's default schedule: composition_guard.measure=both and "
+                          "best_phase.survival=true; --set and --extension edit that recipe unless this is given)")
