@@ -21,6 +21,7 @@ from sb3_hlsl.extensions.base import (
 from sb3_hlsl.extensions.best_phase import BestPhase
 from sb3_hlsl.extensions.beta_target import BetaTarget
 from sb3_hlsl.extensions.composition_guard import CompositionGuard
+from sb3_hlsl.extensions.diversity import Diversity
 from sb3_hlsl.extensions.free_bits import FreeBits
 from sb3_hlsl.extensions.legacy import REMOVED_SETTINGS, split_legacy_settings
 from sb3_hlsl.extensions.level_restart import LevelRestart
@@ -35,6 +36,7 @@ __all__ = [
     "BestPhase",
     "BetaTarget",
     "CompositionGuard",
+    "Diversity",
     "Extension",
     "ExtensionError",
     "FreeBits",

@@ -1,0 +1,152 @@
+"""Behaviour diversity in the skill selection of levels >= 2 (not in the paper)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from sb3_hlsl.extensions.base import Extension, ExtensionError, is_int_at_least, register_extension
+
+if TYPE_CHECKING:
+    from sb3_hlsl.envs.descriptor import EnvDescriptor
+    from sb3_hlsl.sampling.data import TrajectoryBatch
+    from sb3_hlsl.training.records import IterationRecord
+    from sb3_hlsl.training.schedule import Phase
+    from sb3_hlsl.training.trainer import HLSLTrainer
+
+
+def behaviour_novelty(features: np.ndarray) -> np.ndarray:
+    """How rare each skill's behaviour is among the scored skills: ``-log`` of a kernel density.
+
+    A leave-one-out Gaussian kernel density in standardised feature space with Scott's bandwidth
+    ``N ** (-1 / (F + 4))``. A feature with no spread carries no information and is ignored; with
+    none left every novelty is 0.
+
+    :param features: (N, F) behaviour features of the N skills (e.g. travel and final speed).
+    :returns: (N,) float64 novelty, larger for rarer behaviour; shifted so its minimum is 0.
+    """
+    x = np.asarray(features, dtype=np.float64)
+    if x.ndim == 1:
+        x = x[:, None]
+    if x.ndim != 2:
+        raise ValueError(f"features must be (N, F), got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("behaviour features must be finite")
+    n = x.shape[0]
+    x = x[:, x.std(axis=0) > 0]
+    if n < 2 or x.shape[1] == 0:
+        return np.zeros(n)
+    z = (x - x.mean(axis=0)) / x.std(axis=0)  # (N, F')
+    bandwidth = n ** (-1.0 / (z.shape[1] + 4))
+    sq = ((z[:, None, :] - z[None, :, :]) ** 2).sum(axis=-1) / bandwidth**2  # (N, N)
+    np.fill_diagonal(sq, np.inf)  # leave one out: a skill is not its own neighbour
+    nearest = sq.min(axis=1, keepdims=True)  # (N, 1), for a stable log-sum-exp
+    log_density = -0.5 * nearest[:, 0] + np.log(np.exp(-0.5 * (sq - nearest)).sum(axis=1))
+    novelty = -log_density
+    return novelty - novelty.min()
+
+
+def effective_share(log_weights: np.ndarray) -> float:
+    """The selection's effective sample size (Kish) as a share of the skills it can pick: 1 = uniform."""
+    finite = np.isfinite(log_weights)
+    if finite.sum() == 0:
+        return 0.0
+    w = np.exp(log_weights[finite] - log_weights[finite].max())
+    return float(w.sum() ** 2 / (w**2).sum() / finite.sum())
+
+
+@register_extension
+@dataclass
+class Diversity(Extension):
+    """Add ``weight * novelty`` to the skill selection's log weights at levels ``bottom_level`` and up.
+
+    The paper's selection gives the next data to skills that are long-lived and informative (KL),
+    whatever they do; if most of them travel one way, the rare behaviours (the other direction,
+    holding still) get little data and fade: seed 0's level 3 on CartPole-mod can go left but
+    never right, in every phase (issue 23). Novelty is the rarity of a skill's behaviour among the
+    scored grid skills (:func:`behaviour_novelty`): its travel over the first ``w`` steps and its
+    speed at step ``w``, where ``w`` is the shortest rollout among the skills with weight, so that
+    every candidate is described over the same span and a skill that falls does not look rare
+    for falling. ``weight=1`` makes the selection roughly uniform over behaviours instead of
+    skills; it was measured harmful on CartPole-mod (2 of 3 seeds collapsed, docs/deviations.md),
+    and is why the default here is smaller.
+
+    Needs an env that declares its position (``hlsl_descriptor.position_dim``, as CartPole-mod
+    does); the velocity feature is used where the env declares it.
+
+    Logs per selection of a level it applies to: ``effective_share_before`` and ``_after``, the
+    selection's effective sample size as a share of the candidate skills, without and with the
+    novelty. It can fall: the data move to the few rare skills, which is what the novelty is for.
+
+    :param weight: the novelty's weight in the log selection weights (> 0).
+    :param bottom_level: the lowest level it applies to (>= 2); ``3``: the top level alone.
+    """
+
+    name = "diversity"
+
+    weight: float = 0.3
+    bottom_level: int = 2
+    _descriptor: EnvDescriptor | None = field(default=None, init=False, repr=False, compare=False)
+    _shares: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        w = self.weight
+        if isinstance(w, bool) or not isinstance(w, int | float) or not w > 0:
+            raise ExtensionError(f"Diversity.weight must be > 0, got {w!r}")
+        self.weight = float(w)
+        if not is_int_at_least(self.bottom_level, 2):
+            raise ExtensionError(f"Diversity.bottom_level must be a level >= 2, got {self.bottom_level!r}")
+
+    def bind(self, trainer: HLSLTrainer) -> None:
+        if trainer.env_template is not None:
+            self.descriptor(trainer)
+
+    def on_env_change(self) -> None:
+        self._descriptor = None
+
+    def descriptor(self, trainer: HLSLTrainer) -> EnvDescriptor:
+        """The env's descriptor (a one-copy probe, once per env); a clear error without a position."""
+        if self._descriptor is None:
+            from sb3_hlsl.envs import env_descriptor, make_batch_env
+
+            probe = make_batch_env(trainer.env_template_or_raise(), 1, time_limit=False)
+            try:
+                self._descriptor = env_descriptor(probe)
+            finally:
+                probe.close()
+        if self._descriptor.position_dim is None:
+            raise ExtensionError(
+                "Diversity needs an env that declares where its position lives (hlsl_descriptor.position_dim, "
+                "as CartPole-mod does); this env declares none: train without it"
+            )
+        return self._descriptor
+
+    def selection_log_weights(
+        self, trainer: HLSLTrainer, level: int, batch: TrajectoryBatch, log_weights: np.ndarray
+    ) -> np.ndarray:
+        if level < self.bottom_level:
+            return log_weights
+        descriptor = self.descriptor(trainer)
+        candidates = np.isfinite(log_weights)  # (N,)
+        if candidates.sum() < 2:
+            return log_weights
+        window = int(batch.lengths[torch.from_numpy(candidates)].min())
+        obs = batch.observations.double()  # (N, T, obs_dim)
+        position = descriptor.position_dim
+        features = [obs[:, window - 1, position] - obs[:, 0, position]]
+        if descriptor.velocity_dim is not None:
+            features.append(obs[:, window - 1, descriptor.velocity_dim])
+        novelty = np.zeros(len(log_weights))
+        novelty[candidates] = behaviour_novelty(torch.stack(features, dim=1).numpy()[candidates])
+        out = log_weights + self.weight * novelty
+        self._shares = (effective_share(log_weights), effective_share(out))
+        return out
+
+    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
+        if self._shares is not None:
+            record.log(self.name, "effective_share_before", self._shares[0])
+            record.log(self.name, "effective_share_after", self._shares[1])
+            self._shares = None
