@@ -181,8 +181,21 @@ def test_old_option_keywords_name_their_new_form():
         HLSL("CartPole-mod", free_bits=1.0)
     with pytest.raises(TypeError, match=r"'n_cycles' moved: schedule=ScheduleConfig"):
         HLSL("CartPole-mod", n_cycles=2)
-    with pytest.raises(TypeError, match="'diversity_weight' was removed: it measured harmful"):
+    with pytest.raises(TypeError, match=r"'diversity_weight' moved: extensions=\[Diversity\(weight\)\]"):
         HLSL("CartPole-mod", diversity_weight=1.0)
+    with pytest.raises(TypeError, match="'late_repulsion' was removed: it measured harmful"):
+        HLSL("CartPole-mod", late_repulsion=True)
+
+
+def test_a_saved_settings_dict_with_old_options_becomes_extensions():
+    from sb3_hlsl.extensions import split_legacy_settings
+
+    fields, configs = split_legacy_settings({"batch_size": 4, "diversity_weight": 1.0, "free_bits": 0.0})
+    assert fields == {"batch_size": 4}
+    assert configs == [{"name": "diversity", "weight": 1.0}]  # free bits at 0 was off: no extension
+    with pytest.warns(UserWarning, match="late_repulsion=True, an option since removed"):
+        fields, configs = split_legacy_settings({"late_repulsion": True})
+    assert fields == {} and configs == []
 
 
 def test_set_reaches_settings_schedule_and_extensions_including_new_ones():

@@ -20,9 +20,11 @@ _MOVED: dict[str, tuple[str, str, Any]] = {
     "beta_target": ("beta_target", "beta", 1.0),
     "warm_start_share": ("warm_start", "share", 0.0),
     "composition_guard": ("composition_guard", "share", 0.0),
+    "diversity_weight": ("diversity", "weight", 0.0),
 }
 #: options deleted because they measured harmful (docs/deviations.md, section 5), with their "off" value
-REMOVED_SETTINGS: dict[str, Any] = {"diversity_weight": 0.0, "late_repulsion": False}
+#: (``diversity_weight``, removed in 068b2ac, came back as the ``diversity`` extension)
+REMOVED_SETTINGS: dict[str, Any] = {"late_repulsion": False}
 
 _NEW_FORM = {
     "free_bits": "extensions=[FreeBits(nats)] (--set free_bits.nats=X)",
@@ -30,6 +32,7 @@ _NEW_FORM = {
     "beta_target": "extensions=[BetaTarget(beta)] (--set beta_target.beta=B)",
     "warm_start_share": "extensions=[WarmStart(share)] (--set warm_start.share=S)",
     "composition_guard": "extensions=[CompositionGuard(share)] (--set composition_guard.share=S)",
+    "diversity_weight": "extensions=[Diversity(weight)] (--set diversity.weight=W)",
     "n_cycles": "schedule=ScheduleConfig('default', n_cycles=N) (--set schedule.n_cycles=N)",
     "n_level2_cycles": "schedule=ScheduleConfig('default', n_level2_cycles=N) (--set schedule.n_level2_cycles=N)",
 }
