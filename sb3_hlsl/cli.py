@@ -427,7 +427,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
     _check_env_fits(model, env_id)
     out = pathlib.Path(args.out) if args.out is not None else path.parent
     report = write_report(model.hierarchy, out, env_id, model_path=path, grid_points=args.grid,
-                          atlas_points=args.atlas_grid, seed=args.seed, images=not args.no_images)
+                          atlas_points=args.atlas_grid, seed=args.seed, images=not args.no_images,
+                          extensions=model.extensions_config)
     _print_report(report)
     return EXIT_OK
 

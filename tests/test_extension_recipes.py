@@ -111,3 +111,22 @@ def test_a_quick_run_folder_names_no_extensions(tmp_path: pathlib.Path, capsys: 
     assert main(argv) == 0, capsys.readouterr().err
     assert "extensions: none, the paper's algorithm" in capsys.readouterr().out
     assert json.loads((out / "run.json").read_text())["hlsl_kwargs"]["extensions"] == []
+
+
+def test_the_report_names_the_extensions_a_model_trained_with(tmp_path: pathlib.Path) -> None:
+    from conftest import tiny_model
+
+    from sb3_hlsl.evaluation.report import describe_extensions, write_report
+
+    recipe = describe_extensions([e.config() for e in RECIPE])
+    assert recipe == "composition_guard (measure=both), best_phase (survival=True)"
+    assert describe_extensions([]) == "no extensions (the paper's algorithm)"
+    assert describe_extensions([{"name": "not_imported_here", "k": 1}]) == "not_imported_here (k=1)"
+    model = tiny_model(extensions=[FreeBits(0.5)])
+    report = write_report(model.hierarchy, tmp_path, "CartPole-mod", grid_points=2, atlas_points=2, images=False,
+                          repertoire=False, expressivity=False, coverage=False, extensions=model.extensions_config)
+    assert report.metrics["extensions"] == [FreeBits(0.5).config()]
+    assert "- trained with: free_bits (nats=0.5)" in report.markdown_path.read_text()
+    bare = write_report(model.hierarchy, tmp_path / "bare", "CartPole-mod", grid_points=2, atlas_points=2,
+                        images=False, repertoire=False, expressivity=False, coverage=False)
+    assert bare.metrics["extensions"] is None and "trained with" not in bare.markdown_path.read_text()

@@ -224,6 +224,25 @@ def expressivity_table(metrics: dict[str, Any]) -> str:
     return aligned_table(header, rows)
 
 
+def describe_extensions(configs: list[dict[str, Any]]) -> str:
+    """``composition_guard (measure=both), best_phase (survival=True)``: each extension with its non-default fields."""
+    from sb3_hlsl.extensions.base import EXTENSIONS
+
+    if not configs:
+        return "no extensions (the paper's algorithm)"
+    parts = []
+    for config in configs:
+        name = config["name"]
+        cls = EXTENSIONS.get(name)  # None: a custom extension not imported here
+        try:
+            defaults = {} if cls is None else cls().config()
+        except (ValueError, TypeError):  # one whose fields have no defaults
+            defaults = {}
+        changed = [f"{k}={v}" for k, v in config.items() if k != "name" and defaults.get(k, object()) != v]
+        parts.append(f"{name} ({', '.join(changed)})" if changed else name)
+    return ", ".join(parts)
+
+
 def markdown_report(
     metrics: dict[str, Any], images: dict[int, dict[str, pathlib.Path]], out_dir: pathlib.Path, notes: list[str]
 ) -> str:
@@ -235,6 +254,8 @@ def markdown_report(
         f"- env: `{metrics['env']}` (every skill run once from reset, argmax actions, the level's full horizon)",
         f"- levels: {metrics['n_levels']}; metrics grid: {metrics['grid_points']} points per latent dimension "
         f"({metrics['level_1']['n_skills']} skills); reset seed {metrics['seed']}",
+        *([] if metrics.get("extensions") is None
+          else [f"- trained with: {describe_extensions(metrics['extensions'])}"]),
         f"- written {metrics['created']}",
         "",
         "## Skill metrics per level",
@@ -352,6 +373,7 @@ def write_report(
     repertoire: bool = True,
     expressivity: bool = True,
     coverage: bool = True,
+    extensions: list[dict[str, Any]] | None = None,
 ) -> Report:
     """Measure every level of ``hierarchy`` on ``env_id`` and write metrics.json, report.md and the pictures.
 
@@ -368,6 +390,8 @@ def write_report(
         seconds; CartPole-mod only) into ``expressivity`` and ``level_L.expressivity``.
     :param coverage: also count METRA's state coverage (:func:`~sb3_hlsl.evaluation.coverage.state_coverage`)
         into ``level_L.coverage``, for envs whose descriptor declares a position.
+    :param extensions: the config dicts of the extensions the model trained with (``model.extensions_config``),
+        recorded in ``extensions`` and the report's header; None: not known (a bare hierarchy).
     """
     if grid_points < 1 or atlas_points < 1:
         raise ValueError(f"grid sizes must be >= 1, got grid_points={grid_points}, atlas_points={atlas_points}")
@@ -382,6 +406,7 @@ def write_report(
         "atlas_points": atlas_points,
         "seed": seed,
         "created": _dt.datetime.now().isoformat(timespec="seconds"),
+        "extensions": None if extensions is None else [dict(c) for c in extensions],
     }
     pictures: dict[int, dict[str, pathlib.Path]] = {}
     notes: list[str] = []

@@ -293,5 +293,6 @@ def finish_run(model: HLSL, out: str | os.PathLike, spec: RunSpec) -> RunOutcome
     from sb3_hlsl.evaluation.report import write_report
 
     report = write_report(model.hierarchy, folder, spec.env_id, model_path=model_path,
-                          grid_points=spec.report_grid, atlas_points=spec.atlas_grid, images=spec.images)
+                          grid_points=spec.report_grid, atlas_points=spec.atlas_grid, images=spec.images,
+                          extensions=model.extensions_config)
     return RunOutcome(model_path, report.metrics, report)
