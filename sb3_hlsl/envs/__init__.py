@@ -31,7 +31,7 @@ import math
 import gymnasium as gym
 
 from sb3_hlsl.envs.base import BatchEnv, BatchEnvFactory
-from sb3_hlsl.envs.batch import GymBatchEnv, make_batch_env
+from sb3_hlsl.envs.batch import GymBatchEnv, make_batch_env, probe_batch_env
 from sb3_hlsl.envs.cartpole_mod import (
     BatchCartPoleMod,
     CartPoleModEnv,
@@ -62,6 +62,7 @@ __all__ = [
     "cartpole_update",
     "env_descriptor",
     "make_batch_env",
+    "probe_batch_env",
 ]
 
 CARTPOLE_MOD_ID = "CartPole-mod"

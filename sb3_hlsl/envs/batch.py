@@ -13,7 +13,8 @@ but it works for any env). :func:`make_batch_env` chooses between them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import gymnasium as gym
@@ -31,7 +32,7 @@ from sb3_hlsl.envs.envpool_batch import EnvpoolBatchEnv, envpool_kwargs
 from sb3_hlsl.envs.mountain_car_batch import BatchMountainCarContinuous
 from sb3_hlsl.envs.pendulum_batch import BatchPendulum
 
-__all__ = ["GymBatchEnv", "make_batch_env"]
+__all__ = ["GymBatchEnv", "make_batch_env", "probe_batch_env"]
 
 
 _SUPPORTED = (
@@ -458,3 +459,17 @@ def make_batch_env(
             probe.close()
         return fast if fast is not None else GymBatchEnv(env, num_envs, seed=seed)
     raise TypeError(f"make_batch_env needs a gym.Env, an env id or an env factory, got {env!r}")
+
+
+@contextmanager
+def probe_batch_env(env: gym.Env | str | EnvFactory | BatchEnv) -> Iterator[BatchEnv]:
+    """A one-copy ``BatchEnv`` of ``env``, closed afterwards: to ask what kind of batch ``env`` makes.
+
+    Its class (the planner's tasks are BatchCartPoleMod's), its descriptor or its state access;
+    ``time_limit=False``, as the trainer's batches.
+    """
+    probe = make_batch_env(env, 1, time_limit=False)
+    try:
+        yield probe
+    finally:
+        probe.close()

@@ -71,8 +71,10 @@ class Diversity(Extension):
     speed at step ``w``, where ``w`` is the shortest rollout among the skills with weight, so that
     every candidate is described over the same span and a skill that falls does not look rare
     for falling. ``weight=1`` makes the selection roughly uniform over behaviours instead of
-    skills; it was measured harmful on CartPole-mod (2 of 3 seeds collapsed, docs/deviations.md),
-    and is why the default here is smaller.
+    skills. On CartPole-mod it is bimodal at 1.0 and at 0.3 alike (docs/upper-levels.md): a seed
+    gets the richest repertoire measured (0.3 rescued seed 0's level 3) or a level whose KL falls
+    to zero (3 of 5 seeds at 0.3, on top of the default recipe); with free bits no level
+    collapses, at a cost in level-3 survival. Off by default.
 
     Needs an env that declares its position (``hlsl_descriptor.position_dim``, as CartPole-mod
     does); the velocity feature is used where the env declares it.
@@ -110,13 +112,10 @@ class Diversity(Extension):
     def descriptor(self, trainer: HLSLTrainer) -> EnvDescriptor:
         """The env's descriptor (a one-copy probe, once per env); a clear error without a position."""
         if self._descriptor is None:
-            from sb3_hlsl.envs import env_descriptor, make_batch_env
+            from sb3_hlsl.envs import env_descriptor, probe_batch_env
 
-            probe = make_batch_env(trainer.env_template_or_raise(), 1, time_limit=False)
-            try:
+            with probe_batch_env(trainer.env_template_or_raise()) as probe:
                 self._descriptor = env_descriptor(probe)
-            finally:
-                probe.close()
         if self._descriptor.position_dim is None:
             raise ExtensionError(
                 "Diversity needs an env that declares where its position lives (hlsl_descriptor.position_dim, "

@@ -18,12 +18,12 @@ the default schedule, so the recipe applies exactly there: an env the planner co
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 from sb3_hlsl.extensions.base import Extension, extensions_from_config
 
-__all__ = ["CARTPOLE_MOD_RECIPE", "RECOMMENDED", "recipe_applies", "recommended_extensions"]
+__all__ = ["CARTPOLE_MOD_RECIPE", "RECOMMENDED", "recipe_applies", "recommended_extensions", "wants_recipe"]
 
 #: the ``extensions`` value that asks for the env's recipe (HLSL's default)
 RECOMMENDED = "recommended"
@@ -55,15 +55,13 @@ def recommended_extensions(env: Any, n_levels: int = 3, schedule: Any = "default
     return extensions_from_config(CARTPOLE_MOD_RECIPE) if recipe_applies(env, n_levels, schedule) else []
 
 
-def resolve_extensions(
-    extensions: str | Sequence[Extension | Mapping[str, Any]] | None, env: Any, n_levels: int, schedule: Any
-) -> list[Extension]:
-    """HLSL's ``extensions`` argument -> the extension objects the model trains with."""
-    if isinstance(extensions, str):
-        if extensions != RECOMMENDED:
-            raise ValueError(
-                f"extensions takes {RECOMMENDED!r} (the env's recipe, the default), None (the paper's algorithm) "
-                f"or a list of extensions, got {extensions!r}"
-            )
-        return recommended_extensions(env, n_levels, schedule)
-    return extensions_from_config(extensions)
+def wants_recipe(extensions: object) -> bool:
+    """Whether HLSL's ``extensions`` asks for the env's recipe; any other string is an error naming the choices."""
+    if not isinstance(extensions, str):
+        return False
+    if extensions != RECOMMENDED:
+        raise ValueError(
+            f"extensions takes {RECOMMENDED!r} (the env's recipe, the default), None (the paper's algorithm) "
+            f"or a list of extensions, got {extensions!r}"
+        )
+    return True

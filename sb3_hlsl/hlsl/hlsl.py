@@ -36,7 +36,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
 from sb3_hlsl.envs.descriptor import env_descriptor
 from sb3_hlsl.extensions import Extension, extensions_from_config, extensions_to_config, split_legacy_settings
-from sb3_hlsl.extensions.recipes import RECOMMENDED, resolve_extensions
+from sb3_hlsl.extensions.recipes import RECOMMENDED, recommended_extensions, wants_recipe
 from sb3_hlsl.hlsl.callbacks import HLSLProgressBar, SB3Hooks
 from sb3_hlsl.hlsl.checks import check_env_spaces, check_hlsl_zip, check_spaces
 from sb3_hlsl.hlsl.config import flat_form_doc, resolve_configs
@@ -168,12 +168,11 @@ class HLSL(BaseAlgorithm):
         # overwrites the dicts afterwards, so its settings must come from them.
         self._new_settings: TrainSettings | None = train_settings if _init_setup_model else None
         self.schedule = resolve_schedule(schedule, hierarchy_config.n_levels)
-        if isinstance(extensions, str) and extensions != RECOMMENDED:
-            resolve_extensions(extensions, None, hierarchy_config.n_levels, schedule)  # raises: names the choices
+        recipe = wants_recipe(extensions)
         # Saved in the zip as config dicts; the trainer builds the extension objects from them.
-        # "recommended" is resolved below, once the env is wrapped (a loaded model's come from its zip).
+        # The recipe is resolved below, once the env is wrapped (a loaded model's come from its zip).
         self.extensions_config: list[dict[str, Any]] = (
-            [] if isinstance(extensions, str) else extensions_to_config(extensions_from_config(extensions))
+            [] if recipe else extensions_to_config(extensions_from_config(extensions))  # type: ignore[arg-type]
         )
         self.checkpoint_dir = None if checkpoint_dir is None else str(checkpoint_dir)
         self.log_gradient_steps = log_gradient_steps
@@ -202,9 +201,9 @@ class HLSL(BaseAlgorithm):
             check_spaces(self.observation_space, self.action_space)
         #: the registered id of the env the model was trained on (saved; what ``sb3-hlsl report`` measures on)
         self.train_env_id: str | None = _registered_id(self.env)
-        if _init_setup_model and isinstance(extensions, str):
+        if _init_setup_model and recipe:
             self.extensions_config = extensions_to_config(
-                resolve_extensions(extensions, self._env_template(), hierarchy_config.n_levels, schedule)
+                recommended_extensions(self._env_template(), hierarchy_config.n_levels, schedule)
             )
         if _init_setup_model:
             self._setup_model()

@@ -51,11 +51,10 @@ DEFAULT_EXPRESSIVITY_TASKS = ("hold", "goto+10", "goto-10")
 
 
 def _planner_batch_class(env: Any) -> type:
-    from sb3_hlsl.envs import make_batch_env
+    from sb3_hlsl.envs import probe_batch_env
 
-    probe = make_batch_env(env, 1, time_limit=False)
-    probe.close()
-    return type(probe)
+    with probe_batch_env(env) as probe:
+        return type(probe)
 
 
 def has_planner_tasks(env: Any) -> bool:
@@ -70,10 +69,13 @@ def require_planner_env(env: Any, who: str, error: type[ValueError] = ValueError
 
     ``who`` names the caller in the message (an extension that measures with the planner).
     """
-    if not has_planner_tasks(env):
+    from sb3_hlsl.envs.cartpole_batch import BatchCartPoleMod
+
+    batch_class = _planner_batch_class(env)
+    if not issubclass(batch_class, BatchCartPoleMod):
         raise error(
             f"{who} measures with the skill planner, whose tasks are CartPole-mod's; the env "
-            f"batches as {_planner_batch_class(env).__name__}. Train without it on this env"
+            f"batches as {batch_class.__name__}. Train without it on this env"
         )
 
 

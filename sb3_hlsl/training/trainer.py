@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from sb3_hlsl.envs import make_batch_env
+from sb3_hlsl.envs import make_batch_env, probe_batch_env
 from sb3_hlsl.envs.base import BatchEnv
 from sb3_hlsl.envs.prefix import BatchPrefix
 from sb3_hlsl.extensions.base import Extension, extensions_from_config
@@ -352,9 +352,8 @@ class HLSLTrainer:
     def _state_access(self) -> bool:
         """Whether this env's batches can set their state (asked once, of a one-copy batch)."""
         if self._has_state_access is None:
-            probe = make_batch_env(self.env_template_or_raise(), 1, time_limit=False)
-            self._has_state_access = has_state_access(probe)
-            probe.close()
+            with probe_batch_env(self.env_template_or_raise()) as probe:
+                self._has_state_access = has_state_access(probe)
         return self._has_state_access
 
     def _own_start(self, level: int) -> StartVariant:
