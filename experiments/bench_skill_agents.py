@@ -88,6 +88,18 @@ def make_env(task: str, task_kwargs: dict[str, Any], model: Any, level: int, dec
     return SkillWrapper(env, model, level=level, skill_steps=decision_steps, **extra)
 
 
+class NormalizedPredictor:
+    """An agent trained under ``VecNormalize``, acting on raw observations (``--set normalize=True``)."""
+
+    def __init__(self, agent: Any, vec_normalize: Any) -> None:
+        self.agent, self.vec_normalize = agent, vec_normalize
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = False) -> Any:
+        obs = self.vec_normalize.normalize_obs(observation)
+        return self.agent.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+
+
 def run_one(job: dict[str, Any]) -> dict[str, Any]:
     """Train and evaluate one agent (a worker process; one torch thread)."""
     import torch
@@ -95,7 +107,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(1)
     from stable_baselines3 import DQN, PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     import sb3_hlsl  # noqa: F401  (registers the tasks)
     from sb3_hlsl import HLSL
@@ -105,7 +117,8 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     level, algo = job["level"], job["algo"]
     model = HLSL.load(job["model"], device="cpu") if level > 0 else None
     n_envs = int(job["overrides"].get("n_envs", 1))
-    overrides = {k: v for k, v in job["overrides"].items() if k != "n_envs"}
+    normalize = bool(job["overrides"].get("normalize", False))
+    overrides = {k: v for k, v in job["overrides"].items() if k not in ("n_envs", "normalize")}
 
     def env_fn() -> Any:
         return make_env(job["task"], job["task_kwargs"], model, level, job["decision_steps"], job["latent_scale"])
@@ -113,8 +126,12 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     vec = DummyVecEnv([env_fn for _ in range(n_envs)])
     kwargs = agent_kwargs(vec.envs[0] if level > 0 else 1, algo, level, n_envs, overrides)
     cls = {"PPO": PPO, "SAC": SAC, "DQN": DQN}[algo]
-    agent = cls("MlpPolicy", vec, seed=job["seed"], device="cpu", verbose=0, **kwargs)
+    train_env = VecNormalize(vec, gamma=kwargs.get("gamma", 0.99)) if normalize else vec
+    agent = cls("MlpPolicy", train_env, seed=job["seed"], device="cpu", verbose=0, **kwargs)
     eval_env = env_fn()
+    # with VecNormalize the policy reads normalised observations: evaluate it through the
+    # training statistics (frozen at the moment of evaluation), as rl-zoo3 does
+    player = NormalizedPredictor(agent, train_env) if normalize else agent
     eval_seed = 1_000_000 + 1000 * job["seed"]
     curve: list[dict[str, Any]] = []
     budget_cb = PrimitiveStepBudget(job["budget"])
@@ -127,7 +144,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         def _on_step(self) -> bool:
             if self.points and budget_cb.primitive_steps >= self.points[0]:
                 point = self.points.pop(0)
-                returns, successes = evaluate_task(agent, eval_env, job["eval_episodes"], seed=eval_seed)
+                returns, successes = evaluate_task(player, eval_env, job["eval_episodes"], seed=eval_seed)
                 curve.append({"budget": point, "primitive_steps": budget_cb.primitive_steps,
                               "return": float(np.mean(returns)), "success": float(np.mean(successes))})
             return True
@@ -135,7 +152,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     start = time.perf_counter()
     agent.learn(total_timesteps=job["budget"], callback=[budget_cb, Curve()])
     seconds = time.perf_counter() - start
-    returns, successes = evaluate_task(agent, eval_env, job["eval_episodes"], seed=eval_seed)
+    returns, successes = evaluate_task(player, eval_env, job["eval_episodes"], seed=eval_seed)
     curve.append({"budget": job["budget"], "primitive_steps": budget_cb.primitive_steps,
                   "return": float(np.mean(returns)), "success": float(np.mean(successes))})
     printable = {k: (v if isinstance(v, int | float | str | bool | list | dict) or v is None else repr(v))

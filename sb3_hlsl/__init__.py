@@ -13,7 +13,7 @@ from sb3_hlsl.training.env_scaling import env_scaled_kwargs
 from sb3_hlsl.training.schedule import Phase, ScheduleConfig, build_schedule, default_schedule, quick_schedule
 from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.version import __version__
-from sb3_hlsl.wrappers import SkillWrapper
+from sb3_hlsl.wrappers import ObservationBound, SkillWrapper
 
 __all__ = [
     "HLSL",
@@ -24,6 +24,7 @@ __all__ = [
     "HierarchyConfig",
     "Leaderboard",
     "MlpPolicy",
+    "ObservationBound",
     "Phase",
     "RunSpec",
     "ScheduleConfig",

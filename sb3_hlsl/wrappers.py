@@ -21,6 +21,12 @@ env and returns both flags, the last inner observation and the last inner ``info
 ``info["skill_steps"]`` (primitive steps actually run, so a TimeLimit that cuts a skill short
 gives a shorter last option with ``truncated=True``) and ``info["skill"]`` (the code z).
 
+Interrupting a skill: ``interrupt`` (a predicate of the observation, e.g.
+:class:`ObservationBound`) is checked after every primitive step; where it holds, the skill ends
+there and the agent decides again from that observation (``info["interrupted"]``). This is an
+option's termination condition beta(s) (Sutton, Precup & Singh 1999) beside the fixed horizon:
+the agent can hold skills long where they are safe and still react when one goes wrong.
+
 Discounting: rewards inside a skill are summed (``gamma=None``); with a fixed horizon N this
 matches using ``gamma_env ** N`` as the downstream agent's discount. Pass ``gamma`` to get
 ``sum_i gamma**i r_i`` instead; ``info["option_discount"]`` is ``gamma ** skill_steps``.
@@ -39,6 +45,8 @@ from __future__ import annotations
 
 import os
 import pathlib
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -50,7 +58,59 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_hlsl.model.latent import DEFAULT_LATENT_SCALE
 from sb3_hlsl.model.skill_stack import SkillStack
 
-__all__ = ["DEFAULT_LATENT_SCALE", "PrimitiveStepBudget", "SkillWrapper", "check_skill_level", "default_skill_steps"]
+__all__ = [
+    "DEFAULT_LATENT_SCALE",
+    "ObservationBound",
+    "PrimitiveStepBudget",
+    "SkillWrapper",
+    "check_interrupt",
+    "check_skill_level",
+    "default_skill_steps",
+]
+
+#: ``interrupt(obs) -> bool``: end the running skill after the step that produced ``obs``
+Interrupt = Callable[[np.ndarray], Any]
+
+
+@dataclass(frozen=True)
+class ObservationBound:
+    """Interrupt a skill once ``|obs[index]|`` exceeds ``bound``: ``ObservationBound(2, 0.2)``, the pole past 0.2 rad.
+
+    It works on one observation ``(D,)`` and on a batch ``(n, D)`` (the planner's simulator), and it
+    pickles, so it goes into ``SubprocVecEnv`` workers. Any callable of the same shape will do.
+    """
+
+    index: int
+    bound: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.index, int | np.integer) or isinstance(self.index, bool):
+            raise TypeError(f"index must be an int (an observation dimension), got {self.index!r}")
+        if not self.bound >= 0:
+            raise ValueError(f"bound must be >= 0, got {self.bound!r}")
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.abs(np.asarray(obs)[..., self.index]) > self.bound
+
+
+def check_interrupt(interrupt: Any) -> Interrupt | None:
+    """``interrupt`` if it is None or callable, else a TypeError that says what it must be."""
+    if interrupt is not None and not callable(interrupt):
+        raise TypeError(
+            f"interrupt must be None or a callable obs -> bool (e.g. ObservationBound(2, 0.2)), got "
+            f"{type(interrupt).__name__}"
+        )
+    return interrupt
+
+
+def interrupted(interrupt: Interrupt, obs: Any) -> bool:
+    """One observation's verdict, with an error naming the problem if the predicate returns more than one."""
+    verdict = np.asarray(interrupt(np.asarray(obs)))
+    if verdict.size != 1:
+        raise ValueError(
+            f"interrupt(obs) must return one bool for one observation, got an array of shape {verdict.shape}"
+        )
+    return bool(verdict.reshape(()))
 
 
 def check_skill_level(level: Any, n_levels: int) -> int:
@@ -78,6 +138,9 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param latent_scale: z = latent_scale * action (default 2.326, the skill grid's extent).
     :param deterministic: argmax primitive actions (as in training) or sampled ones.
     :param gamma: None sums rewards; a float discounts them inside a skill.
+    :param interrupt: None (a skill always runs ``skill_steps``) or a predicate of the observation
+        checked after every primitive step; where it holds the skill ends early, e.g.
+        ``ObservationBound(2, 0.2)``: re-decide once the pole tilts past 0.2 rad.
     """
 
     def __init__(
@@ -89,6 +152,7 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         latent_scale: float = DEFAULT_LATENT_SCALE,
         deterministic: bool = True,
         gamma: float | None = None,
+        interrupt: Interrupt | None = None,
     ) -> None:
         # The live model is recorded as is (no deep copy): ``env.spec.make()`` (Gymnasium's
         # check_env close check, vector-env re-creation) then rebuilds the wrapper around the same
@@ -96,7 +160,7 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(
             self, model=str(model) if isinstance(model, os.PathLike) else model, level=level,
             skill_steps=skill_steps, latent_scale=latent_scale, deterministic=deterministic, gamma=gamma,
-            _disable_deepcopy=True,
+            interrupt=interrupt, _disable_deepcopy=True,
         )
         gym.Wrapper.__init__(self, env)
         self.model = _load_model(model)
@@ -115,6 +179,7 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(f"latent_scale must be > 0, got {latent_scale!r}")
         if gamma is not None and not 0.0 < gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1] or None, got {gamma!r}")
+        self.interrupt = check_interrupt(interrupt)
         self.latent_scale = float(latent_scale)
         self.deterministic = deterministic
         self.gamma = gamma
@@ -173,7 +238,7 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         total = 0.0
         discount = 1.0
         obs: Any = self._obs
-        terminated = truncated = False
+        terminated = truncated = cut = False
         info: dict[str, Any] = {}
         k = 0  # primitive steps run
         with torch.inference_mode():
@@ -190,8 +255,11 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     discount *= self.gamma
                 if terminated or truncated:
                     break
+                if self.interrupt is not None and k < self.skill_steps and interrupted(self.interrupt, obs):
+                    cut = True
+                    break
         self._remember(obs)
-        info = {**info, "skill_steps": k, "skill": z[0].numpy().copy()}
+        info = {**info, "skill_steps": k, "skill": z[0].numpy().copy(), "interrupted": cut}
         if self.gamma is not None:
             info["option_discount"] = self.gamma**k
         return obs, total, bool(terminated), bool(truncated), info

@@ -27,6 +27,7 @@ from sb3_hlsl.planning import (
     skill_expressivity,
     travel_task,
 )
+from sb3_hlsl.wrappers import ObservationBound
 
 UPRIGHT = np.zeros(4)
 
@@ -151,6 +152,44 @@ def test_simulated_decision_is_what_the_env_returns(steered, level: int) -> None
     assert run.lengths == [steps] and run.decisions == 1
     assert run.returns[0] == pytest.approx(best, abs=1e-9)
     assert best > 0
+
+
+def test_interrupted_decision_is_scored_as_it_runs(steered) -> None:
+    """With an interrupt, a candidate is simulated up to it, valued there, and executed and re-planned the same way."""
+    base = hold_task(0.5)
+    greedy = PlanningTask(base.reward, base.env_id, base.env_kwargs, value=None, name="greedy hold")
+    bound = ObservationBound(1, 0.2)  # the cart's speed: every steered skill passes it within 49 steps
+    plain = SkillPlanner.for_level(steered, 2, greedy, steps=49, grid_points=5)
+    cut = SkillPlanner.for_level(steered, 2, greedy, steps=49, grid_points=5, interrupt=bound)
+    env = gym.make(greedy.env_id, **greedy.env_kwargs)
+    obs, _ = env.reset(seed=3)
+    state = env.unwrapped.get_state()
+    scores = cut.scores(state)
+    pick = int(scores.argmax())
+    # run the chosen skill by hand until the bound trips: its return is the simulated score
+    runner = cut.candidates.start(np.array([pick]))
+    total, k, terminated = 0.0, 0, False
+    while k < 49 and not terminated:
+        obs, reward, terminated, _, _ = env.step(int(runner.act(obs[None].astype(np.float32))[0]))
+        total += float(reward)
+        k += 1
+        if bool(bound(obs)):
+            break
+    assert not terminated and 1 <= k < 49
+    assert scores[0, pick] == pytest.approx(total, abs=1e-9)
+    assert scores[0, pick] < plain.scores(state).max()  # cut short: less reward gathered than over 49 steps
+    run = cut.evaluate(n_episodes=1, seed=3, max_steps=k)
+    assert run.decisions == 1 and run.lengths == [k] and run.returns[0] == pytest.approx(total, abs=1e-9)
+    assert cut.evaluate(n_episodes=1, seed=3, max_steps=k + 1).decisions == 2  # re-planned where it tripped
+    # predict does the same: a new decision (steps into it back to 1) right after the trip
+    obs, _ = env.reset(seed=3)
+    agent_state = None
+    for t in range(k + 1):
+        action, agent_state = cut.predict(obs, agent_state)
+        assert agent_state[1][0] == (t + 1 if t < k else 1)
+        obs, *_ = env.step(int(action))
+    with pytest.raises(ValueError, match="booleans, got shape"):
+        SkillPlanner.for_level(steered, 1, greedy, grid_points=3, interrupt=lambda o: abs(o[1]) > 0.3).scores(state)
 
 
 @pytest.mark.slow

@@ -22,7 +22,7 @@ from sb3_hlsl import CartPoleModEnv, SkillWrapper
 from sb3_hlsl.envs import make_batch_env
 from sb3_hlsl.envs.testing import ToyEnv6x3
 from sb3_hlsl.sampling.rollout import rollout
-from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, PrimitiveStepBudget, default_skill_steps
+from sb3_hlsl.wrappers import DEFAULT_LATENT_SCALE, ObservationBound, PrimitiveStepBudget, default_skill_steps
 
 UPRIGHT = np.zeros(4)
 
@@ -234,6 +234,59 @@ def test_primitive_actions_equal_rollout(steered_model, level: int) -> None:
         assert terminated == (n < env.skill_steps)
         sequences.add(tuple(recorder.actions))
     assert len(sequences) == 4  # the comparison is not vacuous: every skill acted differently
+
+
+def test_interrupt_ends_a_skill_where_the_predicate_first_holds(steered_model) -> None:
+    """An interrupted skill is the uninterrupted one cut after the first step whose observation trips the bound."""
+    start = np.array([0.0, 0.8, 0.0, 0.0])  # a moving cart: the steered level-2 skill tilts the pole as it brakes
+    action = np.array([0.9, -0.7], np.float32)
+    full_rec = ActionRecorder(wide_cartpole())
+    full = SkillWrapper(full_rec, steered_model, level=2)
+    upright_reset(full)
+    full.set_state(start)
+    _, full_reward, _, _, full_info = full.step(action)
+    assert full_info["interrupted"] is False and full_info["skill_steps"] == 49
+    # replay the recorded actions to get the angle after every step
+    thetas = []
+    replay = wide_cartpole()
+    replay.reset(seed=0)
+    replay.unwrapped.set_state(start)
+    for a in full_rec.actions:
+        obs, *_ = replay.step(a)
+        thetas.append(abs(float(obs[2])))
+    bound = float(np.quantile(thetas[:40], 0.5))  # tripped somewhere inside the skill, not at its first step
+    first = next(i for i, th in enumerate(thetas) if th > bound) + 1  # primitive steps run when it trips
+    assert 1 <= first < 49
+    cut_rec = ActionRecorder(wide_cartpole())
+    cut = SkillWrapper(cut_rec, steered_model, level=2, interrupt=ObservationBound(2, bound))
+    upright_reset(cut)
+    cut.set_state(start)
+    obs, reward, terminated, truncated, info = cut.step(action)
+    assert info["interrupted"] is True and info["skill_steps"] == first
+    assert cut_rec.actions == full_rec.actions[:first]
+    assert reward == pytest.approx(sum(full_rec.rewards[:first]))
+    assert abs(obs[2]) > bound and not (terminated or truncated)
+    # a bound never reached changes nothing
+    never_rec = ActionRecorder(wide_cartpole())
+    never = SkillWrapper(never_rec, steered_model, level=2, interrupt=ObservationBound(2, 1e9))
+    upright_reset(never)
+    never.set_state(start)
+    _, never_reward, _, _, never_info = never.step(action)
+    assert never_info["interrupted"] is False and never_rec.actions == full_rec.actions
+    assert never_reward == full_reward
+
+
+def test_interrupt_bad_input(steered_model) -> None:
+    with pytest.raises(TypeError, match="interrupt must be None or a callable"):
+        SkillWrapper(gym.make("CartPole-mod"), steered_model, level=1, interrupt=0.2)  # type: ignore[arg-type]
+    env = SkillWrapper(gym.make("CartPole-mod"), steered_model, level=1, interrupt=lambda obs: obs > 0.0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="must return one bool for one observation"):
+        env.step(np.zeros(2, np.float32))
+    with pytest.raises(ValueError, match="bound must be >= 0"):
+        ObservationBound(2, -1.0)
+    with pytest.raises(TypeError, match="index must be an int"):
+        ObservationBound(2.0, 1.0)  # type: ignore[arg-type]
 
 
 def test_skills_differ_and_balance(steered_model) -> None:

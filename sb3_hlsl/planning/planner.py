@@ -38,6 +38,7 @@ from sb3_hlsl.envs.batch import make_batch_env
 from sb3_hlsl.envs.cartpole_mod import CartPoleModEnv
 from sb3_hlsl.planning.candidates import Candidates, PrimitiveCandidates, SkillCandidates
 from sb3_hlsl.planning.task import PlanningTask
+from sb3_hlsl.wrappers import Interrupt, check_interrupt
 
 __all__ = ["FALL_SCORE", "PlannerEvaluation", "SkillPlanner"]
 
@@ -93,6 +94,11 @@ class SkillPlanner:
     :param lookahead: decisions simulated ahead: 1 (greedy) or 2 (each of the ``beam`` best first
         decisions is followed by the best second one).
     :param beam: how many first decisions a two-decision lookahead looks past.
+    :param interrupt: None, or a predicate of the observation that ends a decision early (as
+        :class:`~sb3_hlsl.wrappers.SkillWrapper`'s ``interrupt``): the simulator scores a candidate
+        that trips it by what it gathered up to there plus the value where it stopped, and
+        execution re-plans from there. It is called on batches ``(n, D)`` and must return ``(n,)``
+        booleans (:class:`~sb3_hlsl.wrappers.ObservationBound` does).
     """
 
     def __init__(
@@ -102,6 +108,7 @@ class SkillPlanner:
         state_fn: StateFn | None = None,
         lookahead: int = 1,
         beam: int = 8,
+        interrupt: Interrupt | None = None,
     ) -> None:
         if not isinstance(task, PlanningTask):
             raise TypeError(f"task must be a PlanningTask (hold_task(), travel_task(), ...), got {type(task).__name__}")
@@ -114,6 +121,7 @@ class SkillPlanner:
             raise ValueError(f"lookahead must be 1 or 2 decisions, got {lookahead!r}")
         if not isinstance(beam, int) or beam < 1:
             raise ValueError(f"beam must be a positive integer, got {beam!r}")
+        self.interrupt = check_interrupt(interrupt)
         self.candidates = candidates
         self.task = task
         self.lookahead = lookahead
@@ -188,8 +196,9 @@ class SkillPlanner:
         steps = np.zeros(b)
         alive = np.ones(b, dtype=bool)
         fallen = np.zeros(b, dtype=bool)
+        cut = np.zeros(b, dtype=bool)  # interrupted: stopped early, upright and short of the goal
         task = self.task
-        for _ in range(self.candidates.steps):
+        for t in range(self.candidates.steps):
             actions = runner.act(obs)
             obs, terminated = sim.step(actions, alive)
             fell = terminated & alive
@@ -200,14 +209,30 @@ class SkillPlanner:
                 done |= task.goal(obs) & alive
             fallen |= fell
             alive &= ~done
+            if self.interrupt is not None and t + 1 < self.candidates.steps:
+                stop = self._interrupts(obs) & alive
+                cut |= stop
+                alive &= ~stop
             if not alive.any():
                 break
         end = sim.get_state()
         score = reward.copy()
-        if task.value is not None and alive.any():
-            score[alive] += task.value(end[alive])
+        going = alive | cut
+        if task.value is not None and going.any():
+            score[going] += task.value(end[going])
         score[fallen] = FALL_SCORE + steps[fallen]
-        return score, reward, end, alive
+        return score, reward, end, going
+
+    def _interrupts(self, obs: np.ndarray) -> np.ndarray:
+        """The interrupt predicate on a batch ``(n, D)``, checked to give ``(n,)`` booleans."""
+        assert self.interrupt is not None
+        verdict = np.asarray(self.interrupt(obs))
+        if verdict.shape != (obs.shape[0],):
+            raise ValueError(
+                f"the planner calls interrupt on a batch of observations {obs.shape} and needs {obs.shape[0]} "
+                f"booleans, got shape {verdict.shape}: index the observation as obs[..., i] (ObservationBound does)"
+            )
+        return verdict.astype(bool)
 
     def scores(self, states: np.ndarray) -> np.ndarray:
         """Score every candidate from every state: (n, S) -> (n, K) (see :mod:`~sb3_hlsl.planning.task`).
@@ -287,6 +312,8 @@ class SkillPlanner:
             if index.shape != (n,) or t.shape != (n,):
                 raise ValueError(f"state is for {index.shape[0]} envs, observation for {n}: pass state=None to start")
             due = t % self.candidates.steps == 0
+            if self.interrupt is not None:
+                due |= self._interrupts(obs)
         if episode_start is not None:
             due |= np.asarray(episode_start, dtype=bool).reshape(n)
         if due.any():
@@ -328,7 +355,7 @@ class SkillPlanner:
                 picks.append(int(index[0]))
                 decisions += 1
                 runner = self.candidates.start(index)
-                for _ in range(self.candidates.steps):
+                for t in range(self.candidates.steps):
                     action = runner.act(np.asarray(obs, dtype=np.float32)[None])[0]
                     step_action = action if np.ndim(action) else int(action)  # a box action stays a vector
                     obs, reward, terminated, truncated, info = env.step(step_action)
@@ -336,6 +363,10 @@ class SkillPlanner:
                     length += 1
                     done = bool(terminated or truncated) or (max_steps is not None and length >= max_steps)
                     if done:
+                        break
+                    if self.interrupt is not None and t + 1 < self.candidates.steps and bool(
+                        self._interrupts(np.asarray(obs)[None])[0]
+                    ):
                         break
             returns.append(total)
             successes.append(bool(info.get("is_success", False)))
