@@ -65,9 +65,12 @@ def run(
         return SkillWrapper(Monitor(gym.make(args.task)), model_path, level=args.level)
 
     agent = make_agent(args, make_env)
+    skill_steps = make_env().skill_steps  # type: ignore[attr-defined]
     budget = PrimitiveStepBudget(args.budget)
     start = time.perf_counter()
-    agent.learn(total_timesteps=args.budget, callback=budget)  # the callback stops it at the primitive budget
+    # total_timesteps counts decisions (PPO's learning-rate and clip schedules decay over it); the
+    # callback stops the run at the primitive budget should falls make decisions shorter than a skill
+    agent.learn(total_timesteps=-(-args.budget // skill_steps), callback=budget)
     wall = time.perf_counter() - start
     agent.save(out / f"{name.lower()}_skills.zip")
     returns, successes = evaluate_task(agent, make_env(), args.eval_episodes, seed=10_000 + args.seed)
@@ -76,7 +79,6 @@ def run(
     fifth = max(len(curve) // 5, 1)
     first = np.mean([r for _, r, _ in curve[:fifth]]) if curve else float("nan")
     last = np.mean([r for _, r, _ in curve[-fifth:]]) if curve else float("nan")
-    skill_steps = make_env().skill_steps  # type: ignore[attr-defined]
     print(f"{name} on level-{args.level} skills ({skill_steps} primitive steps each) on {args.task}: "
           f"{budget.primitive_steps:,} primitive steps ({agent.num_timesteps:,} skill choices) in {wall:.1f}s")
     print(f"  training episodes: {len(curve)}, return first 20% {first:.3f} -> last 20% {last:.3f}")

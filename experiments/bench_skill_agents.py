@@ -88,6 +88,26 @@ def make_env(task: str, task_kwargs: dict[str, Any], model: Any, level: int, dec
     return SkillWrapper(env, model, level=level, skill_steps=decision_steps, **extra)
 
 
+def linear_schedules(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """rl-zoo3's ``lin_<x>`` values (``--set learning_rate=lin_1e-3``) as SB3's ``LinearSchedule(x, 0, 1)``."""
+    from stable_baselines3.common.utils import LinearSchedule
+
+    return {key: LinearSchedule(float(value[4:]), 0.0, 1.0) if isinstance(value, str) and value.startswith("lin_")
+            else value for key, value in kwargs.items()}
+
+
+def learn_timesteps(kwargs: dict[str, Any], budget: int, skill_steps: int) -> int:
+    """``total_timesteps`` for ``learn``: the primitive budget, or in decisions where a schedule needs it.
+
+    SB3 decays a schedule over ``total_timesteps``, which counts agent steps (decisions). With a
+    schedule the run is given ``ceil(budget / skill_steps)`` decisions, as a user (or rl-zoo3's
+    ``n_timesteps``) would, so the schedule reaches its end; the primitive budget still caps it.
+    Without one the decision count does not matter and the primitive budget alone ends the run.
+    """
+    scheduled = any(callable(kwargs.get(key)) for key in ("learning_rate", "clip_range"))
+    return -(-budget // skill_steps) if scheduled else budget
+
+
 class NormalizedPredictor:
     """An agent trained under ``VecNormalize``, acting on raw observations (``--set normalize=True``)."""
 
@@ -117,7 +137,9 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     level, algo = job["level"], job["algo"]
     model = HLSL.load(job["model"], device="cpu") if level > 0 else None
     n_envs = int(job["overrides"].get("n_envs", 1))
-    normalize = bool(job["overrides"].get("normalize", False))
+    normalize = job["overrides"].get("normalize", False)  # True, "obs" or "reward": what VecNormalize scales
+    if normalize not in (False, True, "obs", "reward"):
+        raise SystemExit(f"normalize must be True, False, obs or reward, got {normalize!r}")
     overrides = {k: v for k, v in job["overrides"].items() if k not in ("n_envs", "normalize")}
 
     def env_fn() -> Any:
@@ -126,7 +148,10 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     vec = DummyVecEnv([env_fn for _ in range(n_envs)])
     kwargs = agent_kwargs(vec.envs[0] if level > 0 else 1, algo, level, n_envs, overrides)
     cls = {"PPO": PPO, "SAC": SAC, "DQN": DQN}[algo]
-    train_env = VecNormalize(vec, gamma=kwargs.get("gamma", 0.99)) if normalize else vec
+    train_env = VecNormalize(vec, norm_obs=normalize in (True, "obs"), norm_reward=normalize in (True, "reward"),
+                             gamma=kwargs.get("gamma", 0.99)) if normalize else vec
+    budget_cb = PrimitiveStepBudget(job["budget"])
+    kwargs = linear_schedules(kwargs)
     agent = cls("MlpPolicy", train_env, seed=job["seed"], device="cpu", verbose=0, **kwargs)
     eval_env = env_fn()
     # with VecNormalize the policy reads normalised observations: evaluate it through the
@@ -134,7 +159,6 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     player = NormalizedPredictor(agent, train_env) if normalize else agent
     eval_seed = 1_000_000 + 1000 * job["seed"]
     curve: list[dict[str, Any]] = []
-    budget_cb = PrimitiveStepBudget(job["budget"])
 
     class Curve(BaseCallback):
         def __init__(self) -> None:
@@ -150,7 +174,9 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
             return True
 
     start = time.perf_counter()
-    agent.learn(total_timesteps=job["budget"], callback=[budget_cb, Curve()])
+    skill_steps = vec.envs[0].skill_steps if level > 0 else 1
+    total_timesteps = learn_timesteps(kwargs, job["budget"], skill_steps)
+    agent.learn(total_timesteps=total_timesteps, callback=[budget_cb, Curve()])
     seconds = time.perf_counter() - start
     returns, successes = evaluate_task(player, eval_env, job["eval_episodes"], seed=eval_seed)
     curve.append({"budget": job["budget"], "primitive_steps": budget_cb.primitive_steps,
@@ -159,7 +185,8 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
                  for k, v in kwargs.items()}
     return {**job, "kwargs": printable, "eval_returns": returns, "eval_successes": successes,
             "eval_return": float(np.mean(returns)), "eval_success": float(np.mean(successes)),
-            "curve": curve, "train_seconds": round(seconds, 1), "agent_steps": int(agent.num_timesteps)}
+            "curve": curve, "train_seconds": round(seconds, 1), "agent_steps": int(agent.num_timesteps),
+            "learn_total_timesteps": total_timesteps}
 
 
 def controller_return(task: str, task_kwargs: dict[str, Any], episodes: int) -> float | None:

@@ -20,7 +20,12 @@ on the position-hold task (docs/downstream.md; ``experiments/tune_skill_agents.p
   ``n_steps`` so that one rollout is about ``primitive_steps_per_rollout`` (2048) primitive steps
   over all envs, rounded down to a power of two (32 per env for 8 envs at level 1, the
   recommended setting), at least 8 decisions an env; minibatches of 64 (or half the rollout when
-  that is smaller); 20 epochs; ``gae_lambda`` 0.8; learning rate 1e-3; ``log_std_init`` -0.5.
+  that is smaller); 20 epochs; ``gae_lambda`` 0.8; ``log_std_init`` -0.5; and, as rl-zoo3 has
+  them, the learning rate 1e-3 and the clip range 0.2 both decayed linearly to 0 (``lin_1e-3``,
+  ``lin_0.2``). Constant values let late updates undo a good policy (measured in
+  docs/downstream.md). SB3 decays a schedule over ``learn``'s ``total_timesteps``, which counts
+  decisions: pass the primitive budget divided by ``skill_steps``
+  (``learn(200_000 // env.skill_steps)``), as rl-zoo3's ``n_timesteps`` in the yaml does.
 
 The examples and the rl-zoo3 yamls in ``examples/hyperparams`` use these values.
 """
@@ -29,6 +34,8 @@ from __future__ import annotations
 
 import math
 from typing import Any
+
+from stable_baselines3.common.utils import LinearSchedule
 
 __all__ = ["DEFAULT_GAMMA_STEP", "PPO_GAMMA_STEP", "RECOMMENDED_PPO_ENVS", "skill_agent_kwargs"]
 
@@ -85,7 +92,8 @@ def skill_agent_kwargs(
         (None: the algorithm's, :data:`DEFAULT_GAMMA_STEP` for SAC, :data:`PPO_GAMMA_STEP` for PPO).
     :param primitive_steps_per_rollout: PPO: primitive steps one rollout aims at, over all envs.
     :returns: keyword arguments (``gamma``, ``learning_rate``, the algorithm's batch sizes and, for
-        PPO, ``policy_kwargs``).
+        PPO, ``clip_range`` and ``policy_kwargs``; PPO's two schedules decay over ``learn``'s
+        ``total_timesteps``, counted in decisions).
     """
     name = algo.upper() if isinstance(algo, str) else getattr(algo, "__name__", str(algo)).upper()
     if name not in _ALGOS:
@@ -110,7 +118,8 @@ def skill_agent_kwargs(
             "n_epochs": 20,
             "gamma": gamma,
             "gae_lambda": 0.8,
-            "learning_rate": 1e-3,
+            "learning_rate": LinearSchedule(1e-3, 0.0, 1.0),  # rl-zoo3's lin_1e-3
+            "clip_range": LinearSchedule(0.2, 0.0, 1.0),  # rl-zoo3's lin_0.2
             "policy_kwargs": {"log_std_init": -0.5},
         }
     return {

@@ -30,8 +30,12 @@ def test_ppo_rollouts_are_about_2048_primitive_steps(steps: int, n_envs: int, n_
     assert kwargs["n_steps"] & (kwargs["n_steps"] - 1) == 0  # a power of two
     # the rl-zoo3 CartPole-v1 recipe the tuning study kept (docs/downstream.md)
     assert kwargs["gamma"] == pytest.approx(0.98 ** (steps / 7))
-    assert (kwargs["n_epochs"], kwargs["gae_lambda"], kwargs["learning_rate"]) == (20, 0.8, 1e-3)
+    assert (kwargs["n_epochs"], kwargs["gae_lambda"]) == (20, 0.8)
     assert kwargs["policy_kwargs"] == {"log_std_init": -0.5}
+    # rl-zoo3's lin_1e-3 and lin_0.2: linear in SB3's progress_remaining, down to 0 at the end
+    for key, start in (("learning_rate", 1e-3), ("clip_range", 0.2)):
+        schedule = kwargs[key]
+        assert [schedule(p) for p in (1.0, 0.5, 0.0)] == pytest.approx([start, start / 2, 0.0]), key
 
 
 def test_sac_is_the_default_and_its_values():
@@ -67,7 +71,7 @@ def test_reads_the_skill_length_from_wrappers_and_rejects_the_rest():
         skill_agent_kwargs(49, gamma_step=1.5)
 
 
-def test_ppo_updates_with_them_through_the_wrapper():
+def test_ppo_updates_with_them_through_the_wrapper(tmp_path):
     model = tiny_model()
     env = SkillWrapper(gym.make("CartPole-mod"), model, level=2)
     kwargs = {**skill_agent_kwargs(env, "PPO"), "n_epochs": 1}
@@ -75,6 +79,15 @@ def test_ppo_updates_with_them_through_the_wrapper():
     assert float(agent.policy.log_std.detach()[0]) == -0.5  # policy_kwargs reach the policy
     agent.learn(2 * kwargs["n_steps"])
     assert agent.num_timesteps == 2 * kwargs["n_steps"] and agent._n_updates >= 2  # two rollouts, real updates
+    # the schedules decay over learn's total_timesteps (SB3 sets the rate before each update from
+    # the progress so far): the first update ran at half the rate, the last one at the end, 0
+    assert agent._current_progress_remaining == pytest.approx(0.0)
+    assert agent.policy.optimizer.param_groups[0]["lr"] == 0.0
+    assert agent.learning_rate(0.5) == pytest.approx(0.5e-3)
+    # they survive a save / load (SB3 pickles them into the zip)
+    agent.save(tmp_path / "ppo.zip")
+    loaded = PPO.load(tmp_path / "ppo.zip", device="cpu")
+    assert loaded.clip_range(0.25) == pytest.approx(0.05)
 
 
 @pytest.mark.parametrize("algo", ["PPO", "SAC"])
@@ -90,6 +103,9 @@ def test_the_rl_zoo_yaml_matches(algo: str):
         for key, expected in skill_agent_kwargs(steps, algo, n_envs=n_envs).items():
             if key == "policy_kwargs":
                 assert values[key] == f'"dict({", ".join(f"{k}={v}" for k, v in expected.items())})"', key
+            elif callable(expected):  # a linear schedule: rl-zoo3 writes it lin_<start>
+                assert values[key].startswith("lin_"), key
+                assert float(values[key][4:]) == pytest.approx(expected(1.0)) and expected(0.0) == 0.0, key
             else:
                 assert float(values[key]) == pytest.approx(expected, rel=1e-5), (key, steps)
     assert "level: 1" in text and "sb3_hlsl.wrappers.SkillWrapper" in text and "CartPole-mod-hold" in text
