@@ -223,20 +223,22 @@ def planner_return(task: str, task_kwargs: dict[str, Any], model: str, level: in
 
 
 def table(runs: list[dict[str, Any]], ceiling: float | None, planners: dict[str, float | None]) -> str:
-    lines = ["| model | level | seeds | final return [95% CI] | share of controller | success | planner | s/run |",
+    lines = ["| model | level | seeds | final return [95% CI] | share of controller | success [95% CI] | planner "
+             "| s/run |",
              "|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["model"], r["level"]) for r in runs})
     for model, level in keys:
         mine = [r for r in runs if r["model"] == model and r["level"] == level]
         mean, lo, hi = bootstrap_ci([r["eval_return"] for r in mine])
         share = f"{mean / ceiling:.0%}" if ceiling else "-"
-        success = np.mean([r["eval_success"] for r in mine])
+        success, s_lo, s_hi = bootstrap_ci([r["eval_success"] for r in mine])
         secs = np.mean([r["train_seconds"] for r in mine])
         path = pathlib.Path(model)
         name = "flat" if level == 0 else (path.parent.name if path.name == "model.zip" else path.stem)
         plan = planners.get(f"{model}|{level}")
         lines.append(f"| {name} | {level} | {len(mine)} | {mean:.0f} [{lo:.0f}, {hi:.0f}] | {share} | "
-                     f"{success:.2f} | {'-' if plan is None else f'{plan:.0f}'} | {secs:.0f} |")
+                     f"{success:.2f} [{s_lo:.2f}, {s_hi:.2f}] | {'-' if plan is None else f'{plan:.0f}'} | "
+                     f"{secs:.0f} |")
     return "\n".join(lines)
 
 

@@ -103,7 +103,7 @@ def check_interrupt(interrupt: Any) -> Interrupt | None:
     return interrupt
 
 
-def interrupted(interrupt: Interrupt, obs: Any) -> bool:
+def _interrupted(interrupt: Interrupt, obs: Any) -> bool:
     """One observation's verdict, with an error naming the problem if the predicate returns more than one."""
     verdict = np.asarray(interrupt(np.asarray(obs)))
     if verdict.size != 1:
@@ -255,7 +255,7 @@ class SkillWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                     discount *= self.gamma
                 if terminated or truncated:
                     break
-                if self.interrupt is not None and k < self.skill_steps and interrupted(self.interrupt, obs):
+                if self.interrupt is not None and k < self.skill_steps and _interrupted(self.interrupt, obs):
                     cut = True
                     break
         self._remember(obs)
