@@ -18,14 +18,16 @@ on the position-hold task (docs/downstream.md; ``experiments/tune_skill_agents.p
   batches of 64;
 - **PPO**: rl-zoo3's CartPole-v1 recipe, which a 10-trial Optuna study at level 1 did not beat:
   ``n_steps`` so that one rollout is about ``primitive_steps_per_rollout`` (2048) primitive steps
-  over all envs, rounded down to a power of two (32 per env for 8 envs at level 1, the
-  recommended setting), at least 8 decisions an env; minibatches of 64 (or half the rollout when
-  that is smaller); 20 epochs; ``gae_lambda`` 0.8; ``log_std_init`` -0.5; and, as rl-zoo3 has
-  them, the learning rate 1e-3 and the clip range 0.2 both decayed linearly to 0 (``lin_1e-3``,
-  ``lin_0.2``). Constant values let late updates undo a good policy (measured in
-  docs/downstream.md). SB3 decays a schedule over ``learn``'s ``total_timesteps``, which counts
-  decisions: pass the primitive budget divided by ``skill_steps``
-  (``learn(200_000 // env.skill_steps)``), as rl-zoo3's ``n_timesteps`` in the yaml does.
+  over all envs, rounded down to a power of two (32 per env for 8 envs at level 1, the recommended
+  setting), at least 8 decisions an env; minibatches of 64 (or half the rollout when that is
+  smaller); 20 epochs; ``gae_lambda`` 0.8; ``log_std_init`` -0.5; and, as rl-zoo3 has them, the
+  learning rate 1e-3 and the clip range 0.2 both decayed linearly to 0 (``lin_1e-3``,
+  ``lin_0.2``). Over five agent seeds on three models the mean return is the same as with constant
+  values, within noise, but late updates undo a good policy less (the worst drop from 100k to 200k
+  primitive steps: 86 against 216; docs/downstream.md). SB3 decays a schedule over ``learn``'s
+  ``total_timesteps``, which counts decisions: pass the primitive budget divided by
+  ``skill_steps`` (``learn(200_000 // env.skill_steps)``), as rl-zoo3's ``n_timesteps`` in the
+  yaml does.
 
 The examples and the rl-zoo3 yamls in ``examples/hyperparams`` use these values.
 """

@@ -2,8 +2,8 @@
 # (python -m rl_zoo3.train --algo ppo --env CartPole-mod-hold --conf-file examples/hyperparams/ppo.yml
 #  --gym-packages sb3_hlsl). The values are sb3_hlsl.skill_agent_kwargs(skill_steps, "PPO", n_envs=8)
 # (tests/test_hyperparams.py checks that they agree): rl-zoo3's CartPole-v1 recipe, linear learning
-# rate and clip range included, which a 10-trial Optuna study at level 1 did not beat (docs/downstream.md). One agent step is a whole skill, 7
-# primitive steps at level 1. For level 2 (49 steps) use the values in the comment block below.
+# rate and clip range included, which a 10-trial Optuna study at level 1 did not beat
+# (docs/downstream.md). One agent step is a whole skill, 7 primitive steps at level 1. For level 2 (49 steps) use the values in the comment block below.
 # n_timesteps counts agent steps (skills): 28,600 level-1 skills are 200k primitive steps.
 CartPole-mod-hold:
   env_wrapper:
