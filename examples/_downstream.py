@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.monitor import Monitor
 
-from sb3_hlsl import HLSL, SkillWrapper
+from sb3_hlsl import HLSL, SkillWrapper, recommended_skill_steps
 from sb3_hlsl.envs.tasks import HOLD_TASK_ID
 from sb3_hlsl.evaluation.downstream import evaluate_task
 from sb3_hlsl.wrappers import PrimitiveStepBudget
@@ -35,6 +35,9 @@ def parse_args(doc: str, argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--level", type=int, default=1,
                         help="skill level the agent chooses (1..3; 1 is the recommended one on hold)")
     parser.add_argument("--budget", type=int, default=20_000, help="training budget in PRIMITIVE env steps")
+    parser.add_argument("--skill-steps", type=int, default=None,
+                        help="primitive steps per decision (default: recommended_skill_steps(algo, level): "
+                             "3 for PPO at level 1, else the level's horizon)")
     parser.add_argument("--n-envs", type=int, default=8, help="parallel envs (PPO; its settings were tuned with 8)")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
@@ -60,9 +63,10 @@ def run(
     out = pathlib.Path(args.out or tempfile.mkdtemp(prefix=f"downstream_{name.lower()}_"))
     out.mkdir(parents=True, exist_ok=True)
     model_path = args.model or quick_model(out, args.seed)
+    interval = args.skill_steps or recommended_skill_steps(name, args.level)
 
     def make_env() -> gym.Env:
-        return SkillWrapper(Monitor(gym.make(args.task)), model_path, level=args.level)
+        return SkillWrapper(Monitor(gym.make(args.task)), model_path, level=args.level, skill_steps=interval)
 
     agent = make_agent(args, make_env)
     skill_steps = make_env().skill_steps  # type: ignore[attr-defined]

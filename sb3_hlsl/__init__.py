@@ -6,7 +6,7 @@ Importing the package registers the ``CartPole-mod`` and ``CartPole-mod-eval`` e
 from sb3_hlsl import envs  # noqa: F401  (registers the environments)
 from sb3_hlsl.envs import BatchCartPoleMod, CartPoleModEnv, EnvDescriptor, make_batch_env
 from sb3_hlsl.hlsl import HLSL, HLSLPolicy, MlpPolicy, TrainingDivergedError
-from sb3_hlsl.hyperparams import skill_agent_kwargs
+from sb3_hlsl.hyperparams import recommended_skill_steps, skill_agent_kwargs
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.runs import Leaderboard, RunSpec, SeedRecord, train_seeds
 from sb3_hlsl.training.env_scaling import env_scaled_kwargs
@@ -39,6 +39,7 @@ __all__ = [
     "env_scaled_kwargs",
     "make_batch_env",
     "quick_schedule",
+    "recommended_skill_steps",
     "skill_agent_kwargs",
     "train_seeds",
 ]

@@ -27,7 +27,14 @@ on the position-hold task (docs/downstream.md; ``experiments/tune_skill_agents.p
   primitive steps: 86 against 216; docs/downstream.md). SB3 decays a schedule over ``learn``'s
   ``total_timesteps``, which counts decisions: pass the primitive budget divided by
   ``skill_steps`` (``learn(200_000 // env.skill_steps)``), as rl-zoo3's ``n_timesteps`` in the
-  yaml does.
+  yaml does;
+- **PPO's decision interval**: at level 1, decide every 3 primitive steps instead of every 7
+  (``SkillWrapper(..., skill_steps=recommended_skill_steps("PPO", 1))``: the first 3 steps of the
+  chosen 7-step skill). An on-policy learner uses each decision once, and 200k primitive steps
+  are 28.5k decisions at 7 steps, too few for PPO to learn the hold task (it is still rising at the
+  end); at 3 steps they are 66.7k, and PPO's mean return over five agent seeds rises from 51-86%
+  of the controller to 81-101% on three models, the skills and the budget unchanged (14 of 15
+  runs at 850-924; one never learned; docs/downstream.md).
 
 The examples and the rl-zoo3 yamls in ``examples/hyperparams`` use these values.
 """
@@ -39,7 +46,10 @@ from typing import Any
 
 from stable_baselines3.common.utils import LinearSchedule
 
-__all__ = ["DEFAULT_GAMMA_STEP", "PPO_GAMMA_STEP", "RECOMMENDED_PPO_ENVS", "skill_agent_kwargs"]
+__all__ = [
+    "DEFAULT_GAMMA_STEP", "PPO_GAMMA_STEP", "PPO_LEVEL1_SKILL_STEPS", "RECOMMENDED_PPO_ENVS",
+    "recommended_skill_steps", "skill_agent_kwargs",
+]
 
 #: SAC's discount per primitive step: 0.99 per 7-step primitive skill
 DEFAULT_GAMMA_STEP = 0.99 ** (1.0 / 7.0)
@@ -47,7 +57,17 @@ DEFAULT_GAMMA_STEP = 0.99 ** (1.0 / 7.0)
 PPO_GAMMA_STEP = 0.98 ** (1.0 / 7.0)
 #: the number of envs PPO's settings were tuned with (``make_vec_env(..., n_envs=8)``)
 RECOMMENDED_PPO_ENVS = 8
+#: PPO's primitive steps per decision over level-1 skills (the skill's own horizon is 7)
+PPO_LEVEL1_SKILL_STEPS = 3
 _ALGOS = ("PPO", "SAC")
+
+
+def _algo_name(algo: Any) -> str:
+    """"SAC" or "PPO" from a name in any case or the SB3 class itself; else a ValueError."""
+    name = algo.upper() if isinstance(algo, str) else getattr(algo, "__name__", str(algo)).upper()
+    if name not in _ALGOS:
+        raise ValueError(f"no recommendation for {algo!r}: use one of {', '.join(_ALGOS)}")
+    return name
 
 
 def _skill_steps(env_or_steps: Any) -> int:
@@ -68,6 +88,28 @@ def _skill_steps(env_or_steps: Any) -> int:
     if int(steps) < 1:
         raise ValueError(f"skill_steps must be >= 1, got {steps}")
     return int(steps)
+
+
+def recommended_skill_steps(algo: Any, level: int) -> int | None:
+    """The ``skill_steps`` to give :class:`~sb3_hlsl.wrappers.SkillWrapper` for ``algo`` at ``level``.
+
+    ::
+
+        env = SkillWrapper(Monitor(gym.make("CartPole-mod-hold")), "hlsl.zip", level=1,
+                           skill_steps=recommended_skill_steps("PPO", 1))
+
+    PPO at level 1: :data:`PPO_LEVEL1_SKILL_STEPS` (3), so that the on-policy learner gets 2.3x the
+    decisions of the same primitive budget. Everything else: None, the wrapper's default (the level's
+    own horizon, 7 / 49 / 490 primitive steps); SAC reuses its decisions and gets 89-97% of the
+    controller at level 1 with whole skills. PPO's interval at levels 2-3 was not measured.
+
+    :param algo: ``"SAC"`` or ``"PPO"`` (or the SB3 class).
+    :param level: the skill level the wrapper acts at (>= 1).
+    """
+    name = _algo_name(algo)
+    if isinstance(level, bool) or not isinstance(level, int) or level < 1:
+        raise ValueError(f"level must be an int >= 1 (a skill level), got {level!r}")
+    return PPO_LEVEL1_SKILL_STEPS if name == "PPO" and level == 1 else None
 
 
 def skill_agent_kwargs(
@@ -97,9 +139,7 @@ def skill_agent_kwargs(
         PPO, ``clip_range`` and ``policy_kwargs``; PPO's two schedules decay over ``learn``'s
         ``total_timesteps``, counted in decisions).
     """
-    name = algo.upper() if isinstance(algo, str) else getattr(algo, "__name__", str(algo)).upper()
-    if name not in _ALGOS:
-        raise ValueError(f"no recommendation for {algo!r}: use one of {', '.join(_ALGOS)}")
+    name = _algo_name(algo)
     if gamma_step is None:
         gamma_step = PPO_GAMMA_STEP if name == "PPO" else DEFAULT_GAMMA_STEP
     if not 0.0 < gamma_step <= 1.0:
