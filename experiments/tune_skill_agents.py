@@ -13,7 +13,12 @@ Needs Optuna (``pip install -e ".[tune]"``). Usage::
     python experiments/tune_skill_agents.py --algo SAC --level 2 --models A.zip B.zip --budget 100000 \\
         --trials 12 --out experiments/results/tuning/sac_l2_hold
 
-Writes ``<out>/trials.json`` (every trial's settings, per-model returns and seconds) after each trial.
+``--agent-seeds 3`` scores each trial on three agent seeds per model (a one-seed trial ranks
+noise as much as settings); ``--decision-steps 3 5 7`` makes the decision interval a searched
+parameter (``--decision-steps`` of ``bench_skill_agents.py`` re-runs the best one).
+
+Writes ``<out>/trials.json`` (every trial's settings, returns per model and agent seed, model-major,
+and seconds) after each trial.
 """
 
 from __future__ import annotations
@@ -70,7 +75,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--models", nargs="+", required=True)
     parser.add_argument("--task", default="CartPole-mod-hold")
     parser.add_argument("--budget", type=int, default=100_000)
-    parser.add_argument("--decision-steps", type=int, default=None)
+    parser.add_argument("--decision-steps", type=int, nargs="+", default=None,
+                        help="primitive steps per decision; several values make it a searched parameter "
+                             "(default: the wrapper's, the level's horizon)")
+    parser.add_argument("--agent-seeds", type=int, default=1,
+                        help="agent seeds per model and trial: a trial scores the mean over models x seeds "
+                             "(one seed ranks noise as much as settings: docs/downstream.md)")
     parser.add_argument("--trials", type=int, default=12)
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
@@ -92,16 +102,22 @@ def main(argv: list[str] | None = None) -> None:
     log: dict[str, Any] = json.loads(log_path.read_text()) if log_path.exists() else {
         "config": {"command": " ".join(["python", *sys.argv]), "machine": machine()}, "trials": []}
 
+    if args.agent_seeds < 1:
+        parser.error(f"--agent-seeds must be >= 1, got {args.agent_seeds}")
+    intervals = args.decision_steps or [None]
+
     def objective(trial: Any) -> float:
         overrides = sample(trial, args.algo)
+        steps = intervals[0] if len(intervals) == 1 else trial.suggest_categorical("decision_steps", intervals)
         start = time.perf_counter()
-        returns = []
+        returns = []  # models x agent seeds, model-major
         for model in args.models:
-            job = {"model": model, "level": args.level, "seed": args.seed + trial.number, "algo": args.algo,
-                   "task": args.task, "task_kwargs": {}, "budget": args.budget, "curve": [],
-                   "eval_episodes": args.eval_episodes, "decision_steps": args.decision_steps, "latent_scale": None,
-                   "overrides": overrides}
-            returns.append(run_one(job)["eval_return"])
+            for k in range(args.agent_seeds):
+                job = {"model": model, "level": args.level, "seed": args.seed + trial.number * args.agent_seeds + k,
+                       "algo": args.algo, "task": args.task, "task_kwargs": {}, "budget": args.budget, "curve": [],
+                       "eval_episodes": args.eval_episodes, "decision_steps": steps, "latent_scale": None,
+                       "overrides": overrides}
+                returns.append(run_one(job)["eval_return"])
         value = float(np.mean(returns))
         log["trials"].append({"number": trial.number, "params": trial.params, "set": overrides,
                               "returns": returns, "value": value, "seconds": round(time.perf_counter() - start, 1)})
