@@ -100,7 +100,7 @@ def recommended_skill_steps(algo: Any, level: int) -> int | None:
 
     PPO at level 1: :data:`PPO_LEVEL1_SKILL_STEPS` (3), so that the on-policy learner gets 2.3x the
     decisions of the same primitive budget. Everything else: None, the wrapper's default (the level's
-    own horizon, 7 / 49 / 490 primitive steps); SAC reuses its decisions and gets 89-97% of the
+    own horizon, 7 / 49 / 490 primitive steps); SAC reuses its decisions and gets 89-100% of the
     controller at level 1 with whole skills. PPO's interval at levels 2-3 was not measured.
 
     :param algo: ``"SAC"`` or ``"PPO"`` (or the SB3 class).
