@@ -63,7 +63,7 @@ def run(
     out = pathlib.Path(args.out or tempfile.mkdtemp(prefix=f"downstream_{name.lower()}_"))
     out.mkdir(parents=True, exist_ok=True)
     model_path = args.model or quick_model(out, args.seed)
-    interval = args.skill_steps or recommended_skill_steps(name, args.level)
+    interval = args.skill_steps if args.skill_steps is not None else recommended_skill_steps(name, args.level)
 
     def make_env() -> gym.Env:
         return SkillWrapper(Monitor(gym.make(args.task)), model_path, level=args.level, skill_steps=interval)

@@ -31,10 +31,10 @@ on the position-hold task (docs/downstream.md; ``experiments/tune_skill_agents.p
 - **PPO's decision interval**: at level 1, decide every 3 primitive steps instead of every 7
   (``SkillWrapper(..., skill_steps=recommended_skill_steps("PPO", 1))``: the first 3 steps of the
   chosen 7-step skill). An on-policy learner uses each decision once, and 200k primitive steps
-  are 28.5k decisions at 7 steps, too few for PPO to learn the hold task (it is still rising at the
-  end); at 3 steps they are 66.7k, and PPO's mean return over five agent seeds rises from 51-86%
-  of the controller to 81-101% on three models, the skills and the budget unchanged (14 of 15
-  runs at 850-924; one never learned; docs/downstream.md).
+  are 28.5k decisions at 7 steps, too few for PPO (it is still rising at the end on one model and
+  settles below the controller on another); at 3 steps they are 66.7k, and PPO's mean return
+  over five agent seeds rises from 51-86% of the controller to 81-101% on three models, the skills
+  and the budget unchanged (14 of 15 runs at 850-924; one never learned; docs/downstream.md).
 
 The examples and the rl-zoo3 yamls in ``examples/hyperparams`` use these values.
 """
