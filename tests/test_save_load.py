@@ -201,6 +201,32 @@ def test_resume_inside_multi_iteration_phases_is_exact(multi_iteration_reference
     assert_same_weights(policy_weights(resumed), reference_weights)
 
 
+def _saved_trainer_state(path) -> dict:
+    with zipfile.ZipFile(path) as archive:
+        return torch.load(io.BytesIO(archive.read("trainer.pth")), weights_only=True)
+
+
+def test_only_a_phase_in_progress_saves_its_rollouts(tmp_path) -> None:
+    """The diagnostics rollouts a level phase reuses are saved inside the phase and nowhere else.
+
+    Each phase starts by dropping them, so at a phase boundary (the final model, every phase
+    checkpoint) they are dead weight: 6 of a default model's 6.6 MB before they were dropped.
+    """
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE)
+    model.learn(callback=RecorderCallback(stop_after=3))  # inside the level-2 phase
+    model.save(tmp_path / "inside.zip")
+    assert _saved_trainer_state(tmp_path / "inside.zip")["reset_batch"] is not None
+    model.learn(reset_num_timesteps=False)
+    assert model.trainer.done
+    model.save(tmp_path / "final.zip")
+    assert _saved_trainer_state(tmp_path / "final.zip")["reset_batch"] is None
+    # a zip of a finished run from before: its dead rollouts are dropped on load, so a re-save is small
+    state = model.trainer.state_dict()
+    state["reset_batch"] = _saved_trainer_state(tmp_path / "inside.zip")["reset_batch"]
+    model.trainer.load_state_dict(state)
+    assert model.trainer.state_dict()["reset_batch"] is None
+
+
 @pytest.mark.slow  # the stop point of test_resume_inside_multi_iteration_phases_is_exact[3]
 def test_in_memory_continuation_inside_a_phase_is_exact(multi_iteration_reference) -> None:
     """Without save/load the same stop point (level-2 phase, iteration 1) resumes exactly."""

@@ -191,6 +191,7 @@ class HLSLTrainer:
             self.phase_index += 0 if record.restarted else 1
             self.iteration = 0
             self._phase = None
+            self._reset_batch = None  # the next phase starts by dropping it anyway
         record.env_steps, record.gradient_steps = self.env_steps, self.gradient_steps
         record.phase_done = self.iteration == 0
         record.schedule_done = self.done
@@ -476,7 +477,9 @@ class HLSLTrainer:
             "cycle_of_model": -2 if self._cycle_of_model is None else self._cycle_of_model,
             "cycle_model": None if self._cycle_model is None else self._cycle_model.state_dict(),
             "phase": None,
-            "reset_batch": None if self._reset_batch is None else self._reset_batch.to_dict(),
+            # Only a phase in progress reads it (each phase starts by dropping it): at a phase boundary
+            # (every checkpoint after a phase, the final model) it is 6 MB of dead data.
+            "reset_batch": None if self._reset_batch is None or phase is None else self._reset_batch.to_dict(),
             "extensions": {type(e).name: e.state_dict() for e in self.extensions},
         }
         if phase is not None:
@@ -507,6 +510,8 @@ class HLSLTrainer:
             self._cycle_model.load_state_dict(state["cycle_model"])
         self._phase = None
         saved_batch = state.get("reset_batch")
+        if state["phase"] is None:
+            saved_batch = None  # zips saved at a phase boundary before it was dropped there (see state_dict)
         self._reset_batch = None if saved_batch is None else TrajectoryBatch.from_dict(saved_batch)
         saved = state["phase"]
         # Checkpoints from before the extensions kept the guard's reference in the phase state.
