@@ -37,7 +37,7 @@ def parse_args(doc: str, argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--budget", type=int, default=20_000, help="training budget in PRIMITIVE env steps")
     parser.add_argument("--skill-steps", type=int, default=None,
                         help="primitive steps per decision (default: recommended_skill_steps(algo, level): "
-                             "3 for PPO at level 1, else the level's horizon)")
+                             "3 for PPO at level 1, 7 for SAC at level 2, else the level's horizon)")
     parser.add_argument("--n-envs", type=int, default=8, help="parallel envs (PPO; its settings were tuned with 8)")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)

@@ -35,6 +35,14 @@ on the position-hold task (docs/downstream.md; ``experiments/tune_skill_agents.p
   settles below the controller on another); at 3 steps they are 66.7k, and PPO's mean return
   over five agent seeds rises from 51-86% of the controller to 81-101% on three models, the skills
   and the budget unchanged (14 of 15 runs at 850-924; one never learned; docs/downstream.md).
+- **SAC's decision interval at level 2**: decide every 7 primitive steps instead of holding a
+  level-2 skill for its 49 (``skill_steps=recommended_skill_steps("SAC", 2)``: the agent picks a
+  level-2 code, runs its first level-1 skill and decides again). Held for 49 steps, a level-2
+  skill that the planner can use well is not always one SAC learns to use: on one of two models
+  with a level-2 planner share >= 95% SAC got 45% of the controller at 200k primitive steps. Every
+  7 steps it gets 78% there at 200k and 85% at 500k, and 97% (against 95%) on the other model
+  (five agent seeds each; docs/downstream.md). With one gradient step per decision the compute per
+  primitive step is the same as at 49 steps with 7.
 
 The examples and the rl-zoo3 yamls in ``examples/hyperparams`` use these values.
 """
@@ -47,7 +55,7 @@ from typing import Any
 from stable_baselines3.common.utils import LinearSchedule
 
 __all__ = [
-    "DEFAULT_GAMMA_STEP", "PPO_GAMMA_STEP", "PPO_LEVEL1_SKILL_STEPS", "RECOMMENDED_PPO_ENVS",
+    "DEFAULT_GAMMA_STEP", "PPO_GAMMA_STEP", "PPO_LEVEL1_SKILL_STEPS", "RECOMMENDED_PPO_ENVS", "SAC_LEVEL2_SKILL_STEPS",
     "recommended_skill_steps", "skill_agent_kwargs",
 ]
 
@@ -59,6 +67,8 @@ PPO_GAMMA_STEP = 0.98 ** (1.0 / 7.0)
 RECOMMENDED_PPO_ENVS = 8
 #: PPO's primitive steps per decision over level-1 skills (the skill's own horizon is 7)
 PPO_LEVEL1_SKILL_STEPS = 3
+#: SAC's primitive steps per decision over level-2 skills (their horizon is 49): one level-1 skill
+SAC_LEVEL2_SKILL_STEPS = 7
 _ALGOS = ("PPO", "SAC")
 
 
@@ -99,9 +109,13 @@ def recommended_skill_steps(algo: Any, level: int) -> int | None:
                            skill_steps=recommended_skill_steps("PPO", 1))
 
     PPO at level 1: :data:`PPO_LEVEL1_SKILL_STEPS` (3), so that the on-policy learner gets 2.3x the
-    decisions of the same primitive budget. Everything else: None, the wrapper's default (the level's
-    own horizon, 7 / 49 / 490 primitive steps); SAC reuses its decisions and gets 89-100% of the
-    controller at level 1 with whole skills. PPO's interval at levels 2-3 was not measured.
+    decisions of the same primitive budget. SAC at level 2: :data:`SAC_LEVEL2_SKILL_STEPS` (7), one
+    level-1 skill of the chosen level-2 skill before the next decision, which turned a model SAC
+    could not use at 49 steps (45% of the controller at 200k) into one it can (78%; 85% at 500k).
+    Everything else: None, the wrapper's default (the level's own horizon, 7 / 49 / 490 primitive
+    steps); SAC reuses its decisions and gets 89-100% of the controller at level 1 with whole
+    skills. Not measured: PPO's interval at levels 2-3 (at level 2 PPO gets 15% every 7 steps, SAC
+    is the agent there) and any agent's at level 3.
 
     :param algo: ``"SAC"`` or ``"PPO"`` (or the SB3 class).
     :param level: the skill level the wrapper acts at (>= 1).
@@ -109,7 +123,9 @@ def recommended_skill_steps(algo: Any, level: int) -> int | None:
     name = _algo_name(algo)
     if isinstance(level, bool) or not isinstance(level, int) or level < 1:
         raise ValueError(f"level must be an int >= 1 (a skill level), got {level!r}")
-    return PPO_LEVEL1_SKILL_STEPS if name == "PPO" and level == 1 else None
+    if name == "PPO" and level == 1:
+        return PPO_LEVEL1_SKILL_STEPS
+    return SAC_LEVEL2_SKILL_STEPS if name == "SAC" and level == 2 else None
 
 
 def skill_agent_kwargs(

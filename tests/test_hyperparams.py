@@ -8,7 +8,7 @@ import re
 import gymnasium as gym
 import pytest
 from conftest import tiny_model
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_hlsl import SkillWrapper, recommended_skill_steps, skill_agent_kwargs
@@ -71,14 +71,16 @@ def test_reads_the_skill_length_from_wrappers_and_rejects_the_rest():
         skill_agent_kwargs(49, gamma_step=1.5)
 
 
-def test_recommended_skill_steps_shorten_only_ppo_at_level_1():
+def test_recommended_skill_steps_shorten_ppo_at_level_1_and_sac_at_level_2():
     assert recommended_skill_steps("PPO", 1) == recommended_skill_steps(PPO, 1) == 3
-    assert [recommended_skill_steps(a, lv) for a, lv in (("PPO", 2), ("PPO", 3), ("SAC", 1), ("sac", 2))] == [None] * 4
+    assert recommended_skill_steps("SAC", 2) == recommended_skill_steps(SAC, 2) == 7
+    assert [recommended_skill_steps(a, lv) for a, lv in (("PPO", 2), ("PPO", 3), ("SAC", 1), ("SAC", 3))] == [None] * 4
     # None is the wrapper's own default, so the result can always be passed on as skill_steps
-    model = tiny_model()
-    for algo, steps in (("SAC", 7), ("PPO", 3)):
-        env = SkillWrapper(gym.make("CartPole-mod"), model, level=1, skill_steps=recommended_skill_steps(algo, 1))
-        assert env.skill_steps == steps
+    model = tiny_model()  # the default horizons: 7 / 49 / 490
+    for algo, level, steps in (("SAC", 1, 7), ("PPO", 1, 3), ("SAC", 2, 7), ("PPO", 2, 49)):
+        env = SkillWrapper(gym.make("CartPole-mod"), model, level=level,
+                           skill_steps=recommended_skill_steps(algo, level))
+        assert env.skill_steps == steps, (algo, level)
     with pytest.raises(ValueError, match="no recommendation for 'A2C'"):
         recommended_skill_steps("A2C", 1)
     with pytest.raises(ValueError, match="level must be an int >= 1"):
@@ -106,7 +108,7 @@ def test_ppo_updates_with_them_through_the_wrapper(tmp_path):
 
 @pytest.mark.parametrize("algo", ["PPO", "SAC"])
 def test_the_rl_zoo_yaml_matches(algo: str):
-    """The yaml's active block is level 1 (recommended_skill_steps or 7 steps), its commented block level 2 (49)."""
+    """The yaml's active block is level 1, its commented block level 2: recommended_skill_steps or the horizon."""
     text = (EXAMPLES / f"{algo.lower()}.yml").read_text()
     active = dict(re.findall(r"^  (\w+): ([^\s#]+)$", text, flags=re.M))
     level2 = dict(re.findall(r"^#  (\w+): (\S+)$", text, flags=re.M))
@@ -114,9 +116,12 @@ def test_the_rl_zoo_yaml_matches(algo: str):
     steps1 = recommended_skill_steps(algo, 1)
     assert wrapper.get("skill_steps") == (None if steps1 is None else str(steps1))
     steps1 = steps1 or 7
+    steps2 = recommended_skill_steps(algo, 2)
+    assert (f"skill_steps: {steps2}" in text.split("# level 2")[1]) == (steps2 is not None)
+    steps2 = steps2 or 49
     assert abs(int(active["n_timesteps"]) * steps1 - 200_000) <= 1_000  # decisions in 200k primitive steps
     n_envs = RECOMMENDED_PPO_ENVS if algo == "PPO" else 1
-    for values, steps in ((active, steps1), (level2, 49)):
+    for values, steps in ((active, steps1), (level2, steps2)):
         if algo == "PPO":
             assert int(values["n_envs"]) == n_envs
         for key, expected in skill_agent_kwargs(steps, algo, n_envs=n_envs).items():
