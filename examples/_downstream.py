@@ -37,7 +37,7 @@ def parse_args(doc: str, argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--budget", type=int, default=20_000, help="training budget in PRIMITIVE env steps")
     parser.add_argument("--skill-steps", type=int, default=None,
                         help="primitive steps per decision (default: recommended_skill_steps(algo, level): "
-                             "3 for PPO at level 1, 7 for SAC at level 2, else the level's horizon)")
+                             "3 for PPO at level 1, 7 for SAC at level 2 on a shaped task, else the level's horizon)")
     parser.add_argument("--n-envs", type=int, default=8, help="parallel envs (PPO; its settings were tuned with 8)")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
@@ -63,7 +63,11 @@ def run(
     out = pathlib.Path(args.out or tempfile.mkdtemp(prefix=f"downstream_{name.lower()}_"))
     out.mkdir(parents=True, exist_ok=True)
     model_path = args.model or quick_model(out, args.seed)
-    interval = args.skill_steps if args.skill_steps is not None else recommended_skill_steps(name, args.level)
+    try:  # the task envs say whether they reward only at a goal
+        sparse = bool(gym.make(args.task).get_wrapper_attr("sparse"))
+    except AttributeError:
+        sparse = False
+    interval = args.skill_steps if args.skill_steps is not None else recommended_skill_steps(name, args.level, sparse)
 
     def make_env() -> gym.Env:
         return SkillWrapper(Monitor(gym.make(args.task)), model_path, level=args.level, skill_steps=interval)

@@ -100,7 +100,7 @@ def _skill_steps(env_or_steps: Any) -> int:
     return int(steps)
 
 
-def recommended_skill_steps(algo: Any, level: int) -> int | None:
+def recommended_skill_steps(algo: Any, level: int, sparse: bool = False) -> int | None:
     """The ``skill_steps`` to give :class:`~sb3_hlsl.wrappers.SkillWrapper` for ``algo`` at ``level``.
 
     ::
@@ -117,15 +117,22 @@ def recommended_skill_steps(algo: Any, level: int) -> int | None:
     skills. Not measured: PPO's interval at levels 2-3 (at level 2 PPO gets 15% every 7 steps, SAC
     is the agent there) and any agent's at level 3.
 
+    A sparse task turns the level-2 advice around: with a reward only at the goal, seven times the
+    decisions means seven times the steps to assign credit over, and SAC over level 2 succeeds on
+    sparse travel to 10 m on every run with whole skills but rarely every 7 steps (docs/downstream.md),
+    so ``sparse=True`` keeps SAC's level-2 skills whole. PPO's interval on sparse tasks was not
+    measured; it gets the shaped-task value.
+
     :param algo: ``"SAC"`` or ``"PPO"`` (or the SB3 class).
     :param level: the skill level the wrapper acts at (>= 1).
+    :param sparse: the task rewards only at a goal (``CartPole-mod-travel``, ``-hold-sparse``).
     """
     name = _algo_name(algo)
     if isinstance(level, bool) or not isinstance(level, int) or level < 1:
         raise ValueError(f"level must be an int >= 1 (a skill level), got {level!r}")
     if name == "PPO" and level == 1:
         return PPO_LEVEL1_SKILL_STEPS
-    return SAC_LEVEL2_SKILL_STEPS if name == "SAC" and level == 2 else None
+    return SAC_LEVEL2_SKILL_STEPS if name == "SAC" and level == 2 and not sparse else None
 
 
 def skill_agent_kwargs(

@@ -74,6 +74,8 @@ def test_reads_the_skill_length_from_wrappers_and_rejects_the_rest():
 def test_recommended_skill_steps_shorten_ppo_at_level_1_and_sac_at_level_2():
     assert recommended_skill_steps("PPO", 1) == recommended_skill_steps(PPO, 1) == 3
     assert recommended_skill_steps("SAC", 2) == recommended_skill_steps(SAC, 2) == 7
+    assert recommended_skill_steps("SAC", 2, sparse=True) is None  # sparse rewards: whole level-2 skills
+    assert recommended_skill_steps("PPO", 1, sparse=True) == 3  # not measured on sparse tasks: unchanged
     assert [recommended_skill_steps(a, lv) for a, lv in (("PPO", 2), ("PPO", 3), ("SAC", 1), ("SAC", 3))] == [None] * 4
     # None is the wrapper's own default, so the result can always be passed on as skill_steps
     model = tiny_model()  # the default horizons: 7 / 49 / 490

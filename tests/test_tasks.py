@@ -18,6 +18,7 @@ from sb3_hlsl.envs import CartPoleModEnv
 from sb3_hlsl.envs.controllers import LQRController, cartpole_lqr_gain
 from sb3_hlsl.envs.tasks import (
     HOLD_TASK_ID,
+    SPARSE_HOLD_TASK_ID,
     SPEED_TASK_ID,
     TRAVEL_TASK_ID,
     PositionHoldTask,
@@ -50,6 +51,15 @@ def test_registered_with_cartpole_mod_spaces(env_id: str) -> None:
     assert isinstance(gym.make(f"sb3_hlsl:{env_id}"), gym.Env)  # the module: form (spawned workers)
     obs, info = env.reset(seed=0)
     assert info["is_success"] is False and np.all(np.abs(obs) <= 0.05)
+
+
+def test_each_task_says_whether_its_reward_is_sparse() -> None:
+    """recommended_skill_steps(..., sparse) and the examples read it through the wrappers."""
+    sparse = {env_id: gym.make(env_id).get_wrapper_attr("sparse") for env_id in [*TASK_IDS, SPARSE_HOLD_TASK_ID]}
+    assert sparse == {TRAVEL_TASK_ID: True, SPEED_TASK_ID: False, HOLD_TASK_ID: False, SPARSE_HOLD_TASK_ID: True}
+    # and the sparse hold task's reward is what its flag says: 1 in the band, 0 just outside it
+    inside, outside = placed(SPARSE_HOLD_TASK_ID, [3.0, 0, 0, 0]), placed(SPARSE_HOLD_TASK_ID, [5.0, 0, 0, 0])
+    assert inside.step(RIGHT)[1] == 1.0 and outside.step(RIGHT)[1] == 0.0
 
 
 @pytest.mark.parametrize("env_id", TASK_IDS)

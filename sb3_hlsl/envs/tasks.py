@@ -127,6 +127,9 @@ class TravelTask(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param target_x: goal position in metres (10); a negative one is a goal to the left (x <= target_x).
     """
 
+    #: the reward comes only at the goal (``env.get_wrapper_attr("sparse")``; recommended_skill_steps reads it)
+    sparse = True
+
     def __init__(self, env: gym.Env, target_x: float = 10.0) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, target_x=target_x)
         gym.Wrapper.__init__(self, env)
@@ -160,6 +163,9 @@ class _InBandTask(gym.Wrapper):
     not count. Subclasses say, in :meth:`_score`, what one balanced step earns and whether it is in
     the band.
     """
+
+    #: a reward on every balanced step (PositionHoldTask(sparse=True) sets its own)
+    sparse = False
 
     def __init__(self, env: gym.Env, task: str, success_steps: int) -> None:
         gym.Wrapper.__init__(self, env)
