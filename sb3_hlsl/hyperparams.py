@@ -40,9 +40,10 @@ on the position-hold task (docs/downstream.md; ``experiments/tune_skill_agents.p
   level-2 code, runs its first level-1 skill and decides again). Held for 49 steps, a level-2
   skill that the planner can use well is not always one SAC learns to use: on one of two models
   with a level-2 planner share >= 95% SAC got 45% of the controller at 200k primitive steps. Every
-  7 steps it gets 78% there at 200k and 85% at 500k, and 97% (against 95%) on the other model
+  7 steps it gets 78% there at 200k and 85% at 500k, and 100% (against 95%) on the other model
   (five agent seeds each; docs/downstream.md). With one gradient step per decision the compute per
-  primitive step is the same as at 49 steps with 7.
+  primitive step is the same as at 49 steps with 7. Not on sparse tasks: there whole skills keep
+  the goal few decisions away (``recommended_skill_steps("SAC", 2, sparse=True)`` is None).
 
 The examples and the rl-zoo3 yamls in ``examples/hyperparams`` use these values.
 """
