@@ -24,6 +24,7 @@ from stable_baselines3.common.monitor import Monitor
 from sb3_hlsl import HLSL, SkillWrapper, recommended_skill_steps
 from sb3_hlsl.envs.tasks import HOLD_TASK_ID
 from sb3_hlsl.evaluation.downstream import evaluate_task
+from sb3_hlsl.hyperparams import learn_timesteps
 from sb3_hlsl.wrappers import PrimitiveStepBudget
 
 
@@ -76,11 +77,9 @@ def run(
     skill_steps = make_env().skill_steps  # type: ignore[attr-defined]
     budget = PrimitiveStepBudget(args.budget)
     start = time.perf_counter()
-    # total_timesteps counts decisions. PPO's learning-rate and clip schedules decay over it, so PPO
-    # gets the decisions of the budget; SAC has no schedule and runs until the primitive budget
-    # (falls make decisions shorter than a skill, and a decision count would stop it early).
-    scheduled = any(callable(getattr(agent, key, None)) for key in ("learning_rate", "clip_range"))
-    agent.learn(total_timesteps=-(-args.budget // skill_steps) if scheduled else args.budget, callback=budget)
+    # total_timesteps counts decisions: PPO's schedules need the budget's decisions; SAC runs until the
+    # primitive budget, which the callback enforces
+    agent.learn(total_timesteps=learn_timesteps(agent, args.budget, skill_steps), callback=budget)
     wall = time.perf_counter() - start
     agent.save(out / f"{name.lower()}_skills.zip")
     returns, successes = evaluate_task(agent, make_env(), args.eval_episodes, seed=10_000 + args.seed)

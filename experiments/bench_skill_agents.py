@@ -96,18 +96,6 @@ def linear_schedules(kwargs: dict[str, Any]) -> dict[str, Any]:
             else value for key, value in kwargs.items()}
 
 
-def learn_timesteps(kwargs: dict[str, Any], budget: int, skill_steps: int) -> int:
-    """``total_timesteps`` for ``learn``: the primitive budget, or in decisions where a schedule needs it.
-
-    SB3 decays a schedule over ``total_timesteps``, which counts agent steps (decisions). With a
-    schedule the run is given ``ceil(budget / skill_steps)`` decisions, as a user (or rl-zoo3's
-    ``n_timesteps``) would, so the schedule reaches its end; the primitive budget still caps it.
-    Without one the decision count does not matter and the primitive budget alone ends the run.
-    """
-    scheduled = any(callable(kwargs.get(key)) for key in ("learning_rate", "clip_range"))
-    return -(-budget // skill_steps) if scheduled else budget
-
-
 class NormalizedPredictor:
     """An agent trained under ``VecNormalize``, acting on raw observations (``--set normalize=True``)."""
 
@@ -132,6 +120,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     import sb3_hlsl  # noqa: F401  (registers the tasks)
     from sb3_hlsl import HLSL
     from sb3_hlsl.evaluation.downstream import evaluate_task
+    from sb3_hlsl.hyperparams import learn_timesteps
     from sb3_hlsl.wrappers import PrimitiveStepBudget
 
     level, algo = job["level"], job["algo"]

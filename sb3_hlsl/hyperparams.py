@@ -57,7 +57,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 __all__ = [
     "DEFAULT_GAMMA_STEP", "PPO_GAMMA_STEP", "PPO_LEVEL1_SKILL_STEPS", "RECOMMENDED_PPO_ENVS", "SAC_LEVEL2_SKILL_STEPS",
-    "recommended_skill_steps", "skill_agent_kwargs",
+    "learn_timesteps", "recommended_skill_steps", "skill_agent_kwargs",
 ]
 
 #: SAC's discount per primitive step: 0.99 per 7-step primitive skill
@@ -197,3 +197,22 @@ def skill_agent_kwargs(
         "gamma": gamma,
         "learning_rate": 1e-3,
     }
+
+
+def learn_timesteps(settings: Any, budget: int, skill_steps: int) -> int:
+    """``total_timesteps`` for ``learn`` over a SkillWrapper: the primitive budget, or decisions for a schedule.
+
+    SB3 decays a schedule over ``total_timesteps``, which counts agent steps (decisions). With a
+    schedule (PPO's recommended ``learning_rate`` and ``clip_range``) the run gets
+    ``ceil(budget / skill_steps)`` decisions, as rl-zoo3's ``n_timesteps`` would, so the schedule
+    reaches its end. Without one the decision count does not matter: the primitive budget
+    (:class:`~sb3_hlsl.wrappers.PrimitiveStepBudget`) alone ends the run, also when falls make
+    decisions shorter than ``skill_steps``.
+
+    :param settings: the agent's keyword arguments, or the agent itself (its attributes).
+    :param budget: primitive env steps.
+    :param skill_steps: primitive steps of one decision.
+    """
+    values = settings if isinstance(settings, dict) else vars(settings)
+    scheduled = any(callable(values.get(key)) for key in ("learning_rate", "clip_range"))
+    return -(-int(budget) // int(skill_steps)) if scheduled else int(budget)

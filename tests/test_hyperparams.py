@@ -12,7 +12,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_hlsl import SkillWrapper, recommended_skill_steps, skill_agent_kwargs
-from sb3_hlsl.hyperparams import DEFAULT_GAMMA_STEP, PPO_GAMMA_STEP, RECOMMENDED_PPO_ENVS
+from sb3_hlsl.hyperparams import DEFAULT_GAMMA_STEP, PPO_GAMMA_STEP, RECOMMENDED_PPO_ENVS, learn_timesteps
 
 EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / "examples" / "hyperparams"
 
@@ -152,3 +152,11 @@ def test_the_continuous_control_yaml_matches_for_every_env():
             assert float(values[key]) == pytest.approx(expected, rel=1e-5), (env_id, key)
         assert int(values["n_timesteps"]) * 7 in (100_100, 1_000_300), env_id
     assert text.count("level: 1") == 3
+
+
+def test_learn_timesteps_counts_decisions_only_where_a_schedule_needs_them():
+    ppo, sac = skill_agent_kwargs(3, "PPO", n_envs=8), skill_agent_kwargs(7, "SAC")
+    assert learn_timesteps(ppo, 200_000, 3) == 66_667  # PPO's linear schedules end with the budget
+    assert learn_timesteps(sac, 200_000, 7) == 200_000  # SAC: the primitive budget alone ends the run
+    agent = PPO("MlpPolicy", gym.make("CartPole-v1"), **{**ppo, "n_steps": 8}, device="cpu")
+    assert learn_timesteps(agent, 200_000, 3) == 66_667  # the agent itself works as well

@@ -191,7 +191,9 @@ class HLSLTrainer:
             self.phase_index += 0 if record.restarted else 1
             self.iteration = 0
             self._phase = None
-            self._reset_batch = None  # the next phase starts by dropping it anyway
+            # Only a phase in progress reads it (each phase starts by dropping it): kept past the
+            # phase's end it is 6 MB of dead data in every phase checkpoint and the final model.
+            self._reset_batch = None
         record.env_steps, record.gradient_steps = self.env_steps, self.gradient_steps
         record.phase_done = self.iteration == 0
         record.schedule_done = self.done
@@ -477,9 +479,7 @@ class HLSLTrainer:
             "cycle_of_model": -2 if self._cycle_of_model is None else self._cycle_of_model,
             "cycle_model": None if self._cycle_model is None else self._cycle_model.state_dict(),
             "phase": None,
-            # Only a phase in progress reads it (each phase starts by dropping it): at a phase boundary
-            # (every checkpoint after a phase, the final model) it is 6 MB of dead data.
-            "reset_batch": None if self._reset_batch is None or phase is None else self._reset_batch.to_dict(),
+            "reset_batch": None if self._reset_batch is None else self._reset_batch.to_dict(),
             "extensions": {type(e).name: e.state_dict() for e in self.extensions},
         }
         if phase is not None:
@@ -511,7 +511,7 @@ class HLSLTrainer:
         self._phase = None
         saved_batch = state.get("reset_batch")
         if state["phase"] is None:
-            saved_batch = None  # zips saved at a phase boundary before it was dropped there (see state_dict)
+            saved_batch = None  # zips saved at a phase boundary before it was dropped at the phase's end
         self._reset_batch = None if saved_batch is None else TrajectoryBatch.from_dict(saved_batch)
         saved = state["phase"]
         # Checkpoints from before the extensions kept the guard's reference in the phase state.
