@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
 
+from sb3_hlsl.envs.mountain_car_batch import BatchMountainCarContinuous
 from sb3_hlsl.model import SkillHierarchy
 from sb3_hlsl.model.actions import ActionSpec
 from sb3_hlsl.model.decoders import LOG_STD_MAX, LOG_STD_MIN
 from sb3_hlsl.model.skill_stack import SkillStack
+from sb3_hlsl.sampling.context import SamplingContext
+from sb3_hlsl.sampling.primitive import random_action_pairs
 from sb3_hlsl.sampling.repulsion import flip_continuous_actions
 from sb3_hlsl.training.loss import elbo_loss
 
@@ -95,3 +99,28 @@ def test_the_skill_stack_acts_with_the_mean_or_a_clipped_draw():
     assert not torch.equal(drawn, mean) and drawn.abs().max() <= 1.0
     env_actions = hierarchy.actions.to_env(mean.numpy())
     assert (env_actions[:, 0] >= -2).all() and (env_actions[:, 1] >= 0).all() and (env_actions[:, 1] <= 1).all()
+
+
+@pytest.mark.parametrize("held", [False, True])
+def test_first_primitive_data_draw_fresh_or_held_actions_over_the_box(held: bool) -> None:
+    """"uniform" draws every step afresh; "held" one draw per sequence, held, and the env steps with them."""
+    spec = ActionSpec.from_space(gym.make("MountainCarContinuous-v0").action_space)
+    hierarchy = SkillHierarchy(2, spec).eval()
+    stepped: list[np.ndarray] = []
+
+    class Recording(BatchMountainCarContinuous):
+        def step(self, actions: np.ndarray):
+            stepped.append(np.array(actions, copy=True))
+            return super().step(actions)
+
+    ctx = SamplingContext(hierarchy, lambda n: Recording(n, seed=3), np.random.default_rng(0), torch.Generator())
+    batch, steps = random_action_pairs(ctx, 64, 20, held=held)
+    actions = batch.actions[..., 0].numpy()  # (64, 20), normalised to [-1, 1]
+    assert steps == 64 * 20 and actions.shape == (64, 20) and (np.abs(actions) <= 1).all()
+    np.testing.assert_array_equal(batch.probs, batch.actions)  # each draw is its own "policy output"
+    np.testing.assert_allclose(np.stack(stepped, axis=1)[..., 0], actions, rtol=0, atol=1e-6)  # box [-1, 1]
+    if held:
+        assert (actions == actions[:, :1]).all()
+        assert actions[:, 0].min() < -0.8 and actions[:, 0].max() > 0.8  # the draws still span the box
+    else:
+        assert (actions.std(axis=1) > 0.2).all()

@@ -46,21 +46,27 @@ def _pairs_batch(obs: Tensor, probs: Tensor, z: Tensor, n_sets: int, continuous:
     )
 
 
-def random_action_pairs(ctx: SamplingContext, n_sequences: int, n_pairs: int) -> tuple[TrajectoryBatch, int]:
+def random_action_pairs(
+    ctx: SamplingContext, n_sequences: int, n_pairs: int, held: bool = False
+) -> tuple[TrajectoryBatch, int]:
     """The first primitive data: from reset, ``n_pairs`` uniformly random actions (reset on a fall).
 
     On a box of actions the draws are uniform over the box (normalised: [-1, 1]^A), and each is its
-    own "policy output" (as a one-hot is for a discrete draw).
+    own "policy output" (as a one-hot is for a discrete draw). ``held``: one draw per sequence, held
+    for its ``n_pairs`` steps (``TrainSettings.random_actions="held"``).
     """
     env, spec = ctx.env_factory(n_sequences), ctx.hierarchy.actions
     n_actions = spec.n
     obs_np = env.reset()
     obs = torch.zeros(n_sequences, n_pairs, obs_np.shape[1])
     actions: np.ndarray
+    steps = 1 if held else n_pairs  # fresh draws per sequence
     if spec.continuous:
-        actions = ctx.rng.uniform(-1.0, 1.0, size=(n_sequences, n_pairs, n_actions)).astype(np.float32)
+        actions = ctx.rng.uniform(-1.0, 1.0, size=(n_sequences, steps, n_actions)).astype(np.float32)
     else:
-        actions = ctx.rng.integers(0, n_actions, size=(n_sequences, n_pairs))
+        actions = ctx.rng.integers(0, n_actions, size=(n_sequences, steps))
+    if held:
+        actions = np.repeat(actions, n_pairs, axis=1)
     for t in range(n_pairs):
         obs[:, t] = torch.from_numpy(np.asarray(obs_np, dtype=np.float32))
         obs_np, terminated = env.step(spec.to_env(actions[:, t]))

@@ -10,9 +10,13 @@ paper are not settings but extensions (:mod:`sb3_hlsl.extensions`).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 from sb3_hlsl.sampling.filtering import LENGTH_TIES, LengthTies
+
+#: how the first primitive data draw their actions (TrainSettings.random_actions)
+RandomActions = Literal["uniform", "held"]
+RANDOM_ACTIONS: tuple[str, ...] = get_args(RandomActions)
 
 
 @dataclass(frozen=True)
@@ -26,6 +30,11 @@ class TrainSettings:
     :param grad_clip_value: element-wise gradient clamp applied first (100).
     :param grad_clip_norm: global L2-norm clip applied after the clamp (500).
     :param primitive_random_sequences: random-action sequences of the first primitive data (240).
+    :param random_actions: how the first primitive data draw their actions. "uniform" (the paper):
+        a fresh uniform draw every step. "held": one uniform draw per sequence, held for all its
+        steps, so the first skills already span the action range (a Gaussian decoder's mean given a
+        code is the average of the actions it explains, and 20 fresh draws average near the centre).
+        Not in the paper (docs/deviations.md, section 6, item 7).
     :param primitive_rounds: rounds of [skill block, filler block] in the non-bootstrap sampler (20).
     :param primitive_block: steps per block in that sampler (5).
     :param bootstrap_buffer: old-model steps collected per skill in the bootstrap sampler (600).
@@ -70,6 +79,7 @@ class TrainSettings:
     grad_clip_value: float = 100.0
     grad_clip_norm: float = 500.0
     primitive_random_sequences: int = 240
+    random_actions: RandomActions = "uniform"
     primitive_rounds: int = 20
     primitive_block: int = 5
     bootstrap_buffer: int = 600
@@ -117,6 +127,8 @@ class TrainSettings:
                 f"length_ties must be None, 'keep' or 'split', got {self.length_ties!r} "
                 "(None: 'split' for Box actions, 'keep' for Discrete)"
             )
+        if self.random_actions not in RANDOM_ACTIONS:
+            raise ValueError(f"random_actions must be one of {RANDOM_ACTIONS}, got {self.random_actions!r}")
         if not self.warmup_top_steps or any(int(n) < 1 for n in self.warmup_top_steps):
             raise ValueError(f"warmup_top_steps must be positive integers, got {self.warmup_top_steps!r}")
         # A saved model's settings come back from JSON with lists: keep the dataclass hashable.

@@ -226,7 +226,8 @@ class HLSLTrainer:
         t0 = time.perf_counter()
         if phase.bootstrap is None:
             data, steps = random_action_pairs(
-                self._context(), s.primitive_random_sequences, self.hierarchy.config.primitive_pairs
+                self._context(), s.primitive_random_sequences, self.hierarchy.config.primitive_pairs,
+                held=s.random_actions == "held",
             )
             state.pending_epochs = phase.initial_epochs
         else:
