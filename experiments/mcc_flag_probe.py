@@ -7,13 +7,18 @@
 Each of a 7 x 7 percentile grid of codes is held from reset for 490 steps (level 1: the same code
 for all 490 steps; level 2: 7 top steps of 70; level 3: one 490-step skill), without the episode
 cap, on the NumPy twin. Printed per level: the codes whose car reached the flag (the env's own
-termination, x >= 0.45), and the highest and lowest x any of them reached.
+termination, x >= 0.45), and the highest and lowest x any of them reached. Then what level 1's
+codes do as actions, on a 7 x 5 grid of states (x in [-1.1, 0.4], velocity in [-0.05, 0.05]): the
+range of the per-code mean action over the states (how much of the box [-1, 1] the codes span),
+the mean |action|, and the largest per-code mean of ``action * sign(velocity)`` (> 0: the code
+pushes along the motion, the energy-pumping swing a held code needs to reach the flag).
 """
 
 from __future__ import annotations
 
 import sys
 
+import numpy as np
 import torch
 
 from sb3_hlsl import HLSL
@@ -36,6 +41,16 @@ def main() -> None:
             x = batch.observations.numpy()[..., 0]  # (49, T): the car's position
             print(f"{path} level {level}: {int(batch.terminated.numpy().sum())} of {len(grid)} reach the flag; "
                   f"x from {x.min():+.2f} to {x.max():+.2f}")
+        states = torch.tensor([[p, v] for p in np.linspace(-1.1, 0.4, 7) for v in np.linspace(-0.05, 0.05, 5)],
+                              dtype=torch.float32)  # (35, 2)
+        with torch.no_grad():
+            obs, codes = states.repeat_interleave(len(grid), 0), grid.float().repeat(len(states), 1)
+            mean = hierarchy.primitive_policy(obs, codes)
+        mean = mean.reshape(len(states), len(grid)).numpy()  # (states, codes), normalised actions
+        per_code = mean.mean(axis=0)
+        pump = (mean * np.sign(states[:, 1].numpy())[:, None]).mean(axis=0)
+        print(f"{path} level 1 actions: per-code mean from {per_code.min():+.2f} to {per_code.max():+.2f}, "
+              f"mean |a| {np.abs(mean).mean():.2f}, largest mean a*sign(v) {pump.max():+.2f}")
 
 
 if __name__ == "__main__":

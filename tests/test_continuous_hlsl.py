@@ -106,3 +106,30 @@ def test_box_actions_split_length_ties_where_every_rollout_lasts_the_horizon() -
     assert len(keep_kept) == len(split_kept) > 0
     assert all(s < k for s, k in zip(split_kept, keep_kept, strict=True))
     assert split_steps < keep_steps
+
+
+@pytest.mark.parametrize(
+    ("env", "setting", "held"),
+    [
+        ("MountainCarContinuous-v0", None, True),
+        ("MountainCarContinuous-v0", "uniform", False),
+        ("CartPole-mod", None, False),
+    ],
+)
+def test_the_first_primitive_data_hold_their_random_actions_on_box_envs_by_default(
+    monkeypatch, env, setting, held
+) -> None:
+    import sb3_hlsl.training.trainer as trainer_mod
+
+    real, seen = trainer_mod.random_action_pairs, []
+
+    def recording(ctx, n_sequences, n_pairs, held=False):
+        batch, steps = real(ctx, n_sequences, n_pairs, held=held)
+        seen.append(batch.actions)
+        return batch, steps
+
+    monkeypatch.setattr(trainer_mod, "random_action_pairs", recording)
+    tiny_model(env, random_actions=setting).learn(total_timesteps=1)  # stops after the first iteration
+    (actions,) = seen  # (sequences, pairs[, A])
+    constant = (actions == actions[:, :1]).reshape(actions.shape[0], -1).all(dim=1)
+    assert bool(constant.all()) is held and (held or not constant.any())

@@ -672,3 +672,11 @@ def test_free_bits_floor_each_dimension_and_zero_is_the_reference():
     same = kl_free_bits(mu.detach(), logvar, 0.0)
     assert torch.equal(same, kl_standard_normal(mu.detach(), logvar))
     assert LossShaping().free_bits == 0.0  # the paper's ELBO: KL tolerance 0
+
+
+def test_random_actions_default_holds_for_box_actions_and_draws_afresh_for_discrete():
+    assert TrainSettings().resolved_random_actions(continuous=True) == "held"
+    assert TrainSettings().resolved_random_actions(continuous=False) == "uniform"
+    assert TrainSettings(random_actions="uniform").resolved_random_actions(continuous=True) == "uniform"
+    with pytest.raises(ValueError, match="random_actions must be None, 'uniform' or 'held'"):
+        TrainSettings(random_actions="pink")  # type: ignore[arg-type]

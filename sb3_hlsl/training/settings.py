@@ -32,9 +32,12 @@ class TrainSettings:
     :param primitive_random_sequences: random-action sequences of the first primitive data (240).
     :param random_actions: how the first primitive data draw their actions. "uniform" (the paper):
         a fresh uniform draw every step. "held": one uniform draw per sequence, held for all its
-        steps, so the first skills already span the action range (a Gaussian decoder's mean given a
-        code is the average of the actions it explains, and 20 fresh draws average near the centre).
-        Not in the paper (docs/deviations.md, section 6, item 7).
+        steps. A Gaussian decoder's mean under a code is the average of the actions the code
+        explains, and 20 fresh draws average near the box's centre, so from "uniform" data the
+        first skills push weakly (per-code means within about +-0.5 of a [-1, 1] box) and no
+        later phase widens them; "held" sequences differ by their action, so the codes span the
+        box. None (the default): "held" for a ``Box`` action space, "uniform" for ``Discrete``,
+        so CartPole runs are the reference's bit for bit (docs/deviations.md, section 6, item 7).
     :param primitive_rounds: rounds of [skill block, filler block] in the non-bootstrap sampler (20).
     :param primitive_block: steps per block in that sampler (5).
     :param bootstrap_buffer: old-model steps collected per skill in the bootstrap sampler (600).
@@ -79,7 +82,7 @@ class TrainSettings:
     grad_clip_value: float = 100.0
     grad_clip_norm: float = 500.0
     primitive_random_sequences: int = 240
-    random_actions: RandomActions = "uniform"
+    random_actions: RandomActions | None = None
     primitive_rounds: int = 20
     primitive_block: int = 5
     bootstrap_buffer: int = 600
@@ -127,8 +130,11 @@ class TrainSettings:
                 f"length_ties must be None, 'keep' or 'split', got {self.length_ties!r} "
                 "(None: 'split' for Box actions, 'keep' for Discrete)"
             )
-        if self.random_actions not in RANDOM_ACTIONS:
-            raise ValueError(f"random_actions must be one of {RANDOM_ACTIONS}, got {self.random_actions!r}")
+        if self.random_actions is not None and self.random_actions not in RANDOM_ACTIONS:
+            raise ValueError(
+                f"random_actions must be None, 'uniform' or 'held', got {self.random_actions!r} "
+                "(None: 'held' for Box actions, 'uniform' for Discrete)"
+            )
         if not self.warmup_top_steps or any(int(n) < 1 for n in self.warmup_top_steps):
             raise ValueError(f"warmup_top_steps must be positive integers, got {self.warmup_top_steps!r}")
         # A saved model's settings come back from JSON with lists: keep the dataclass hashable.
@@ -142,6 +148,12 @@ class TrainSettings:
         if self.length_ties is not None:
             return self.length_ties
         return "split" if continuous else "keep"
+
+    def resolved_random_actions(self, continuous: bool) -> RandomActions:
+        """``random_actions`` with None resolved: "held" for continuous (Box) actions, "uniform" for discrete."""
+        if self.random_actions is not None:
+            return self.random_actions
+        return "held" if continuous else "uniform"
 
     @classmethod
     def with_reference_bugs(cls, **fields: Any) -> TrainSettings:

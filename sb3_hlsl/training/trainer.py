@@ -227,7 +227,7 @@ class HLSLTrainer:
         if phase.bootstrap is None:
             data, steps = random_action_pairs(
                 self._context(), s.primitive_random_sequences, self.hierarchy.config.primitive_pairs,
-                held=s.random_actions == "held",
+                held=s.resolved_random_actions(self.hierarchy.continuous) == "held",
             )
             state.pending_epochs = phase.initial_epochs
         else:
