@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import pathlib
 
+import numpy as np
 import pytest
+import torch
 
 from sb3_hlsl import HLSL
 from sb3_hlsl.planning import skill_expressivity
+from sb3_hlsl.sampling.selection import latent_grid
 
 MODELS = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "models" / "sweep_xeon"
 
@@ -32,3 +35,27 @@ def test_the_best_committed_model_holds_at_levels_1_and_2() -> None:
     shares = skill_expressivity(model, levels=[1, 2], tasks=["hold"])["levels"]
     assert shares["1"]["hold"] >= 0.9
     assert shares["2"]["hold"] >= 0.85
+
+
+MCC_MODELS = MODELS.parent / "mcc_xeon"
+
+
+def _level1_code_means(model: HLSL) -> np.ndarray:
+    """Per level-1 code of a 7 x 7 grid, its mean action over a 7 x 5 grid of MountainCar states."""
+    grid = torch.from_numpy(latent_grid(7, 2)).float()  # (49, 2)
+    states = torch.tensor([[p, v] for p in np.linspace(-1.1, 0.4, 7) for v in np.linspace(-0.05, 0.05, 5)],
+                          dtype=torch.float32)  # (35, 2)
+    with torch.no_grad():
+        mean = model.hierarchy.primitive_policy(states.repeat_interleave(len(grid), 0), grid.repeat(len(states), 1))
+    return mean.reshape(len(states), len(grid)).mean(dim=0).numpy()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_held_first_actions_give_mountain_car_codes_that_span_the_box(seed: int) -> None:
+    """docs/envs.md, "Downstream: MountainCarContinuous-v0": held codes reach -0.95 / +0.92 or further; the
+    paper's uniform draws never push left harder than -0.56 (seed 2: every code pushes right)."""
+    held = _level1_code_means(HLSL.load(MCC_MODELS / f"held_seed{seed}" / "model.zip"))
+    uniform = _level1_code_means(HLSL.load(MCC_MODELS / f"base_seed{seed}" / "model.zip"))
+    assert held.min() < -0.9 and held.max() > 0.9
+    assert uniform.min() > -0.6
+    assert held.max() - held.min() > uniform.max() - uniform.min() + 0.4
