@@ -2,7 +2,8 @@
 # (python -m rl_zoo3.train --algo sac --env MountainCarContinuous-v0 --conf-file examples/hyperparams/sac_continuous.yml
 #  --gym-packages sb3_hlsl). The values are sb3_hlsl.skill_agent_kwargs(7, "SAC") (tests/test_hyperparams.py
 # checks that they agree): one agent step is a 7-step skill, so the discount is set per skill. Measured on
-# MountainCarContinuous-v0 (docs/envs.md): the flag on 5 of 5 agent seeds within 50k primitive steps.
+# MountainCarContinuous-v0 (docs/envs.md): the flag on 15 of 15 runs (5 agent seeds on each of HLSL seeds 0-2)
+# within 100k primitive steps, most by 25k.
 # n_timesteps counts agent steps (skills): 14,300 level-1 skills are 100k primitive steps.
 # The model paths are where examples/continuous_control.py --out runs/<env> saves its HLSL model.
 MountainCarContinuous-v0:
