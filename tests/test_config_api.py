@@ -142,7 +142,8 @@ PAPER_HIERARCHY = {"n_levels": 3, "latent_dim": 2, "encoder_hidden": 12, "decode
                    "primitive_pairs": 20, "chunk_length": 7, "n_chunks": 10, "code_scale": 2.5}
 PAPER_SETTINGS = {
     "grid_points_per_dim": 20, "n_selected": None, "learning_rate": 5e-3, "batch_size": 8, "grad_clip_value": 100.0,
-    "grad_clip_norm": 500.0, "primitive_random_sequences": 240, "primitive_rounds": 20, "primitive_block": 5,
+    "grad_clip_norm": 500.0, "primitive_random_sequences": 240, "random_actions": None, "primitive_rounds": 20,
+    "primitive_block": 5,
     "bootstrap_buffer": 600, "bootstrap_level2_share": 0.4, "repulsion_prob": 0.5, "logistic_epochs_primitive": 5,
     "bootstrap_initial_epochs": 5, "logistic_epochs_level": 8, "argmax_percentile": 50.0, "warm_percentile": 80.0,
     "length_ties": None, "length_floor_ratio": 5 / 7, "selection_warmup_top_steps": 3, "warmup_top_steps": (4, 7),
@@ -175,6 +176,8 @@ def test_defaults_are_the_papers_values_and_every_flat_keyword_reaches_its_field
                 value = 2
             if name == "length_ties":
                 value = "split"
+            if name == "random_actions":
+                value = "held"
             model = HLSL("CartPole-mod", _init_setup_model=False, **{name: value})
             expected = {**PAPER_HIERARCHY, **PAPER_SETTINGS, name: value}
             got = {**model.hierarchy_kwargs, **model.settings_kwargs}

@@ -366,8 +366,8 @@ def rich_run():
     def repulsion(batch, n_actions, rng, n_edges=None, edge_cap=10):
         return len(batch), n_edges is not None, edge_cap
 
-    def random_pairs(ctx, n_sequences, n_pairs):
-        return n_sequences, n_pairs
+    def random_pairs(ctx, n_sequences, n_pairs, held=False):
+        return n_sequences, n_pairs, held
 
     real_env = trainer._env
     trainer._env = lambda n: CountingEnv(real_env(n), counter)
@@ -398,7 +398,7 @@ def test_rich_run_sampler_wiring(rich_run):
     W3x3, W3x4, W3x7 = StartVariant(3, 3), StartVariant(3, 4), StartVariant(3, 7)
     expected = [
         # primitive: random-action data, then skill scoring on the grid and the four sets of the annealed iteration
-        (0, 0, "random_action_pairs", 16, 20),
+        (0, 0, "random_action_pairs", 16, 20, False),  # CartPole-mod: fresh draws (Discrete)
         (0, 0, "nonbootstrap_pairs", True, 16, 1),
         (0, 0, "nonbootstrap_pairs", True, n_sel[0, 0], 4),
         (0, 0, "apply_repulsion_labels", 4 * n_sel[0, 0], False, 10),
