@@ -23,8 +23,22 @@ import torch
 
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs.batch import make_batch_env
+from sb3_hlsl.model import SkillHierarchy
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
+
+#: (35, 2) MountainCar states [x, velocity] on which level 1's codes are read as actions
+STATES = torch.tensor([[x, v] for x in np.linspace(-1.1, 0.4, 7) for v in np.linspace(-0.05, 0.05, 5)],
+                      dtype=torch.float32)
+
+
+def level1_code_actions(hierarchy: SkillHierarchy, codes: torch.Tensor) -> np.ndarray:
+    """(states, codes): the mean (normalised) action of every level-1 code in every one of :data:`STATES`."""
+    with torch.no_grad():
+        obs, z = STATES.repeat_interleave(len(codes), 0), codes.float().repeat(len(STATES), 1)
+        mean = hierarchy.primitive_policy(obs, z)
+    return mean.reshape(len(STATES), len(codes)).numpy()
+
 
 #: (level, rollout keywords) for 490 env steps at every level
 HELD = ((1, {"n_steps": 490}), (2, {"n_top_steps": 7}), (3, {"n_top_steps": 1}))
@@ -41,14 +55,9 @@ def main() -> None:
             x = batch.observations.numpy()[..., 0]  # (49, T): the car's position
             print(f"{path} level {level}: {int(batch.terminated.numpy().sum())} of {len(grid)} reach the flag; "
                   f"x from {x.min():+.2f} to {x.max():+.2f}")
-        states = torch.tensor([[p, v] for p in np.linspace(-1.1, 0.4, 7) for v in np.linspace(-0.05, 0.05, 5)],
-                              dtype=torch.float32)  # (35, 2)
-        with torch.no_grad():
-            obs, codes = states.repeat_interleave(len(grid), 0), grid.float().repeat(len(states), 1)
-            mean = hierarchy.primitive_policy(obs, codes)
-        mean = mean.reshape(len(states), len(grid)).numpy()  # (states, codes), normalised actions
+        mean = level1_code_actions(hierarchy, grid)  # (states, codes)
         per_code = mean.mean(axis=0)
-        pump = (mean * np.sign(states[:, 1].numpy())[:, None]).mean(axis=0)
+        pump = (mean * np.sign(STATES[:, 1].numpy())[:, None]).mean(axis=0)
         print(f"{path} level 1 actions: per-code mean from {per_code.min():+.2f} to {per_code.max():+.2f}, "
               f"mean |a| {np.abs(mean).mean():.2f}, largest mean a*sign(v) {pump.max():+.2f}")
 

@@ -7,6 +7,7 @@ docs say they are.
 
 from __future__ import annotations
 
+import importlib.util
 import pathlib
 
 import numpy as np
@@ -38,16 +39,16 @@ def test_the_best_committed_model_holds_at_levels_1_and_2() -> None:
 
 
 MCC_MODELS = MODELS.parent / "mcc_xeon"
+MCC_PROBE = MODELS.parents[1] / "mcc_flag_probe.py"  # experiments/mcc_flag_probe.py
 
 
 def _level1_code_means(model: HLSL) -> np.ndarray:
-    """Per level-1 code of a 7 x 7 grid, its mean action over a 7 x 5 grid of MountainCar states."""
-    grid = torch.from_numpy(latent_grid(7, 2)).float()  # (49, 2)
-    states = torch.tensor([[p, v] for p in np.linspace(-1.1, 0.4, 7) for v in np.linspace(-0.05, 0.05, 5)],
-                          dtype=torch.float32)  # (35, 2)
-    with torch.no_grad():
-        mean = model.hierarchy.primitive_policy(states.repeat_interleave(len(grid), 0), grid.repeat(len(states), 1))
-    return mean.reshape(len(states), len(grid)).mean(dim=0).numpy()
+    """Per level-1 code of a 7 x 7 grid, its mean action over the probe's MountainCar states."""
+    spec = importlib.util.spec_from_file_location("mcc_flag_probe", MCC_PROBE)
+    assert spec is not None and spec.loader is not None
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    return probe.level1_code_actions(model.hierarchy, torch.from_numpy(latent_grid(7, 2))).mean(axis=0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
