@@ -198,3 +198,42 @@ def test_the_guard_on_bootstrapped_phases_watches_level_3_in_a_level_2_retrainin
     assert all(torch.equal(before[k], after[k]) for k in before)  # level 2 as before the iteration
     with pytest.raises(ExtensionError, match="phases must be one of 'primitive', 'bootstrapped', got 'all'"):
         CompositionGuard(phases="all")
+
+
+PRIMITIVE_UNDER_LEVEL3_SCHEDULE = [
+    {"level": 1, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 2, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 3, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
+    {"level": 1, "iterations": 2, "annealed_iterations": 0, "bootstrap": 3, "initial_epochs": 1, "const_epochs": 1},
+]
+
+
+@pytest.mark.filterwarnings("ignore:.*undone \\(CompositionGuard\\)")  # the tiny primitives may break a level at once
+def test_the_guard_on_every_level_above_watches_level_3_in_a_primitive_retraining():
+    def three_levels(extensions):
+        torch.manual_seed(0)
+        hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=3))
+        return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(PRIMITIVE_UNDER_LEVEL3_SCHEDULE, 3),
+                           TrainSettings(**FAST), seed=0, extensions=extensions)
+
+    next_only = three_levels([CompositionGuard(0.5)])
+    records = [next_only.run_iteration() for _ in range(4)]
+    assert set(records[3].extension_scalars) == {"composition_guard/level_2_success", "composition_guard/undone"}
+    trainer = three_levels([CompositionGuard(0.5, success_levels="all")])
+    records = [trainer.run_iteration() for _ in range(4)]
+    scalars = records[3].extension_scalars
+    assert 0.0 <= scalars["composition_guard/level_2_success"] <= 1.0
+    assert 0.0 <= scalars["composition_guard/level_3_success"] <= 1.0
+    guard = trainer.extensions[0]
+    assert isinstance(guard, CompositionGuard)
+    # level 2 kept, level 3 broken: undone, and the warning names level 3 alone
+    guard.load_state_dict({"reference": {"level_2_success": 0.0, "level_3_success": 3.0}})
+    before = weights(trainer)
+    with pytest.warns(UserWarning, match=r"phase 3 \(level 1\), iteration 1: the retrained primitives dropped "
+                                         r"level 3's success from 300% to \d+%; the iteration was undone"):
+        record = trainer.run_iteration()
+    assert record.undone and trainer.done
+    after = weights(trainer)
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    with pytest.raises(ExtensionError, match="success_levels must be one of 'next', 'all', got 'top'"):
+        CompositionGuard(success_levels="top")

@@ -29,6 +29,8 @@ MIN_GUARDED_HOLD = 0.1
 MEASURES = ("success", "expressivity", "both")
 #: which bootstrapped phases it guards (``phases``)
 PHASES = ("primitive", "bootstrapped")
+#: which levels above the phase's the success measure watches (``success_levels``)
+SUCCESS_LEVELS = ("next", "all")
 
 
 @register_extension
@@ -58,12 +60,20 @@ class CompositionGuard(Extension):
     as retraining level 1 changes level 2's (seed 0's level 3 held 89% after phase 10 and 0% after
     the level-2 phase 11 with ``measure="both"``).
 
+    ``success_levels="all"`` has the success measure watch every level above the phase's trained so
+    far, each against its own phase-start value, not only the next one: in a primitive retraining
+    level 3's survival from reset can fall from 99% to 9% while level 2's grid still succeeds and
+    level 3's planner hold stays at 90% (the planner picks the codes that stay up; seed 4 of the
+    two-measure guard, phase 10, docs/upper-levels.md).
+
     :param share: the least share of the phase-start measure an iteration must keep, in (0, 1].
     :param measure: ``"success"``: level 2's grid success from reset; ``"expressivity"``: the hold
         expressivity of every level >= 2 trained so far, level by level; ``"both"``: each of these.
     :param phases: ``"primitive"``: the primitive retrainings (bootstrapped level-1 phases) guard
         the levels above level 1; ``"bootstrapped"``: every bootstrapped phase guards the levels
         above its own (in a level-2 phase, ``"success"`` is level 3's grid success).
+    :param success_levels: ``"next"``: the success measure watches the level just above the phase's;
+        ``"all"``: every level above it trained so far.
     """
 
     name = "composition_guard"
@@ -71,6 +81,7 @@ class CompositionGuard(Extension):
     share: float = 0.5
     measure: str = "success"
     phases: str = "primitive"
+    success_levels: str = "next"
     #: the phase-start measures by name (``level_2_success``, ``level_L_hold``)
     _reference: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
     _primitive: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
@@ -87,6 +98,11 @@ class CompositionGuard(Extension):
         if self.phases not in PHASES:
             raise ExtensionError(
                 f"CompositionGuard.phases must be one of {', '.join(map(repr, PHASES))}, got {self.phases!r}"
+            )
+        if self.success_levels not in SUCCESS_LEVELS:
+            raise ExtensionError(
+                f"CompositionGuard.success_levels must be one of {', '.join(map(repr, SUCCESS_LEVELS))}, "
+                f"got {self.success_levels!r}"
             )
 
     @property
@@ -121,10 +137,14 @@ class CompositionGuard(Extension):
 
     def measure_now(self, trainer: HLSLTrainer, phase: Phase) -> dict[str, float]:
         """The guarded measures of the current model by name (``measure`` says which), above ``phase``'s level."""
+        from sb3_hlsl.training.schedule import top_level_trained
+
         measures: dict[str, float] = {}
         above = phase.level + 1
         if self.watches_success:
-            measures[f"level_{above}_success"] = self.level_success(trainer, above)
+            top = top_level_trained(trainer.schedule, trainer.phase_index)
+            for level in range(above, (max(top, above) if self.success_levels == "all" else above) + 1):
+                measures[f"level_{level}_success"] = self.level_success(trainer, level)
         if self.watches_expressivity:
             held = self.hold_expressivity(trainer, lowest=above)
             measures.update({f"level_{lv}_hold": x for lv, x in held.items()})
