@@ -11,10 +11,17 @@ runs without training again:
 - ``floor=F``: a phase whose survival is >= F beats every phase below it; within each class the
   largest logged score wins (``best_phase.survival_floor``'s rule).
 
+With ``--expressivity`` (``phase_expressivity.py`` JSONs of the same runs' phase checkpoints,
+measured on other reset seeds than the yardstick's 0-2, e.g. ``--seed 1000 --episodes 3``) the
+planner part of every phase's score is recomputed from them (the logged survival stays): would
+``best_phase.episodes=3`` have chosen better than one episode?
+
 For each run and rule it writes the chosen checkpoint's report (``sb3-hlsl report``: the yardstick
 on reset seeds 0-2, the repertoire, survival) to ``OUT/<rule>/<run name>/``, beside the run's
 ``run.json`` and ``result.json``; ``experiments/upper_levels.py`` then tables it. Where a rule
-picks the phase the run ended with, the run's own ``metrics.json`` is copied instead.
+picks the phase the run ended with, the run's own ``metrics.json`` is copied instead. A run that
+ended on an earlier phase than its last wrote the chosen weights into the last phase's checkpoint
+(``best_phase`` loads them before it is saved), so its last phase is no candidate here.
 
     python experiments/select_logged.py runs/i23x/divfb_seed* --rules product floor=0.95 \\
         --out runs/i23x/selected_divfb --json experiments/results/upper_levels/xeon/select_divfb.json
@@ -55,6 +62,19 @@ def logged_phases(run: pathlib.Path) -> list[dict[str, float]]:
     return [{"phase": int(r["phase"]), "score": r["score"], "survival": r["survival"]} for r in rows]
 
 
+def rescored(rows: list[dict[str, float]], run: pathlib.Path, measured: dict[str, list[dict[str, Any]]]
+             ) -> list[dict[str, float]]:
+    """``rows`` with each score recomputed from ``phase_expressivity.py``'s shares times the logged survival."""
+    from sb3_hlsl.extensions.best_phase import selection_score
+
+    found = {r["phase"]: r["shares"] for key, phases in measured.items()
+             if pathlib.Path(key).resolve() == run.resolve() for r in phases}
+    missing = [r["phase"] for r in rows if r["phase"] not in found]
+    if missing:
+        raise SystemExit(f"{run}: the --expressivity files lack phases {missing}")
+    return [{**r, "score": selection_score(found[r["phase"]], r["survival"])} for r in rows]
+
+
 def choose(rows: list[dict[str, float]], rule: str) -> dict[str, float]:
     """The phase row a rule picks (the later phase on ties, as ``best_phase``)."""
     if rule == "product":
@@ -83,12 +103,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rules", nargs="+", default=["product", "floor=0.95"])
     parser.add_argument("--out", required=True, type=pathlib.Path)
     parser.add_argument("--json", type=pathlib.Path, default=None)
+    parser.add_argument("--expressivity", nargs="+", default=[],
+                        help="phase_expressivity.py JSONs (not on reset seeds 0-2): the planner part of the score")
     args = parser.parse_args(argv)
-    summary: dict[str, Any] = {"rules": args.rules, "runs": {}}
+    measured: dict[str, list[dict[str, Any]]] = {}
+    for path in args.expressivity:
+        data = json.loads(pathlib.Path(path).read_text())
+        if data.get("seed", 0) < 3:
+            raise SystemExit(f"{path} was measured on the yardstick's reset seeds (0-2): measure on others")
+        measured.update(data["runs"])
+    summary: dict[str, Any] = {"rules": args.rules, "expressivity": args.expressivity, "runs": {}}
     for run in args.runs:
-        rows = logged_phases(run)
+        logged = logged_phases(run)
         own = json.loads((run / "metrics.json").read_text()) if (run / "metrics.json").exists() else None
-        own_choice = choose(rows, "product")["phase"]
+        own_choice = choose(logged, "product")["phase"]  # the phase the run ended with
+        if own_choice != logged[-1]["phase"]:
+            # best_phase loaded the chosen weights at the end of the last phase, before its checkpoint
+            # was written: that checkpoint holds another phase's weights and cannot stand for its own
+            print(f"{run.name}: ended on phase {own_choice}; its last phase {logged[-1]['phase']} is no candidate "
+                  "(its checkpoint holds the chosen weights)", flush=True)
+            logged = logged[:-1]
+        rows = rescored(logged, run, measured) if measured else logged
         entry: dict[str, Any] = {"phases": rows, "chosen": {}}
         for rule in args.rules:
             row = choose(rows, rule)
