@@ -32,9 +32,9 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import shutil
-import subprocess
 from typing import Any
+
+from select_phase import write_report
 
 
 def logged_phases(run: pathlib.Path) -> list[dict[str, float]]:
@@ -115,7 +115,6 @@ def main(argv: list[str] | None = None) -> None:
     summary: dict[str, Any] = {"rules": args.rules, "expressivity": args.expressivity, "runs": {}}
     for run in args.runs:
         logged = logged_phases(run)
-        own = json.loads((run / "metrics.json").read_text()) if (run / "metrics.json").exists() else None
         own_choice = choose(logged, "product")["phase"]  # the phase the run ended with
         if own_choice != logged[-1]["phase"]:
             # best_phase loaded the chosen weights at the end of the last phase, before its checkpoint
@@ -128,15 +127,8 @@ def main(argv: list[str] | None = None) -> None:
         for rule in args.rules:
             row = choose(rows, rule)
             target = args.out / rule.replace("=", "") / run.name
-            target.mkdir(parents=True, exist_ok=True)
-            for file in ("run.json", "result.json"):
-                if (run / file).exists():
-                    shutil.copy(run / file, target / file)
-            if row["phase"] == own_choice and own is not None:
-                shutil.copy(run / "metrics.json", target / "metrics.json")
-            else:
-                subprocess.run(["sb3-hlsl", "report", str(checkpoint_of(run, int(row["phase"]))), "--out",
-                                str(target), "--no-images"], check=True, stdout=subprocess.DEVNULL)
+            ended_with_it = row["phase"] == own_choice and (run / "metrics.json").exists()
+            write_report(run, None if ended_with_it else checkpoint_of(run, int(row["phase"])), target)
             entry["chosen"][rule] = {**row, "report": str(target)}
             print(f"{run.name} {rule}: phase {row['phase']} (score {row['score']:.3f}, survival "
                   f"{row['survival']:.3f})", flush=True)

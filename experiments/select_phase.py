@@ -77,6 +77,22 @@ def phase_survival(survival: dict[tuple[str, int], float], run: str, phase: int)
     return survival[(run, phase)]
 
 
+def write_report(run: pathlib.Path, checkpoint: pathlib.Path | None, target: pathlib.Path) -> None:
+    """``sb3-hlsl report`` of ``checkpoint`` into ``target``, beside the run's ``run.json`` and ``result.json``.
+
+    ``checkpoint=None``: the run ended with the chosen weights, so its own ``metrics.json`` is that report.
+    """
+    target.mkdir(parents=True, exist_ok=True)
+    for file in ("run.json", "result.json"):
+        if (run / file).exists():
+            shutil.copy(run / file, target / file)
+    if checkpoint is None:
+        shutil.copy(run / "metrics.json", target / "metrics.json")
+    else:
+        subprocess.run(["sb3-hlsl", "report", str(checkpoint), "--out", str(target), "--no-images"], check=True,
+                       stdout=subprocess.DEVNULL)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("selection", nargs="+",
@@ -100,15 +116,9 @@ def main(argv: list[str] | None = None) -> None:
                   for r in candidates]
         score, phase, level = max(scored)
         final_score = phase_score(candidates[-1]["shares"], phase_survival(survival, run, candidates[-1]["phase"]))
-        name = pathlib.Path(run).name
-        target = out / name
-        target.mkdir(parents=True, exist_ok=True)
-        for file in ("run.json", "result.json"):
-            if (pathlib.Path(run) / file).exists():
-                shutil.copy(pathlib.Path(run) / file, target / file)
-        checkpoint = pathlib.Path(run, "checkpoints", f"phase_{phase:02d}_level{level}.zip")
-        subprocess.run(["sb3-hlsl", "report", str(checkpoint), "--out", str(target), "--no-images"], check=True,
-                       stdout=subprocess.DEVNULL)
+        target = out / pathlib.Path(run).name
+        write_report(pathlib.Path(run), pathlib.Path(run, "checkpoints", f"phase_{phase:02d}_level{level}.zip"),
+                     target)
         chosen["runs"][run] = {"phase": phase, "level": level, "score": score, "final_score": final_score,
                                "scores": {str(p): s for s, p, _ in scored}, "report": str(target)}
         print(f"{run}: phase {phase} (score {score:.2f}; last phase {candidates[-1]['phase']}: {final_score:.2f})",

@@ -31,6 +31,14 @@ def make_trainer(extensions=()) -> HLSLTrainer:
                        seed=0, extensions=extensions)
 
 
+def three_level_trainer(schedule, extensions) -> HLSLTrainer:
+    """A tiny 3-level CartPole-mod trainer on ``schedule`` (phase dicts), seeded as :func:`make_trainer`."""
+    torch.manual_seed(0)
+    hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=3))
+    return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(schedule, 3), TrainSettings(**FAST),
+                       seed=0, extensions=extensions)
+
+
 def weights(trainer: HLSLTrainer) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in trainer.hierarchy.state_dict().items()}
 
@@ -173,16 +181,10 @@ LEVEL2_GUARDED_SCHEDULE = [
 
 @pytest.mark.filterwarnings("ignore:.*undone \\(CompositionGuard\\)")  # the tiny level 2 may break level 3 at once
 def test_the_guard_on_bootstrapped_phases_watches_level_3_in_a_level_2_retraining():
-    def three_levels(extensions):
-        torch.manual_seed(0)
-        hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=3))
-        return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(LEVEL2_GUARDED_SCHEDULE, 3),
-                           TrainSettings(**FAST), seed=0, extensions=extensions)
-
-    primitive_only = three_levels([CompositionGuard(0.5)])
+    primitive_only = three_level_trainer(LEVEL2_GUARDED_SCHEDULE, [CompositionGuard(0.5)])
     records = [primitive_only.run_iteration() for _ in range(4)]
     assert records[3].extension_scalars == {}  # the default guards level-1 phases only
-    trainer = three_levels([CompositionGuard(0.5, phases="bootstrapped")])
+    trainer = three_level_trainer(LEVEL2_GUARDED_SCHEDULE, [CompositionGuard(0.5, phases="bootstrapped")])
     records = [trainer.run_iteration() for _ in range(4)]
     assert records[2].extension_scalars == {}  # an unbootstrapped phase is not guarded
     assert 0.0 <= records[3].extension_scalars["composition_guard/level_3_success"] <= 1.0
@@ -210,16 +212,10 @@ PRIMITIVE_UNDER_LEVEL3_SCHEDULE = [
 
 @pytest.mark.filterwarnings("ignore:.*undone \\(CompositionGuard\\)")  # the tiny primitives may break a level at once
 def test_the_guard_on_every_level_above_watches_level_3_in_a_primitive_retraining():
-    def three_levels(extensions):
-        torch.manual_seed(0)
-        hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=3))
-        return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(PRIMITIVE_UNDER_LEVEL3_SCHEDULE, 3),
-                           TrainSettings(**FAST), seed=0, extensions=extensions)
-
-    next_only = three_levels([CompositionGuard(0.5)])
+    next_only = three_level_trainer(PRIMITIVE_UNDER_LEVEL3_SCHEDULE, [CompositionGuard(0.5)])
     records = [next_only.run_iteration() for _ in range(4)]
     assert set(records[3].extension_scalars) == {"composition_guard/level_2_success", "composition_guard/undone"}
-    trainer = three_levels([CompositionGuard(0.5, success_levels="all")])
+    trainer = three_level_trainer(PRIMITIVE_UNDER_LEVEL3_SCHEDULE, [CompositionGuard(0.5, success_levels="all")])
     records = [trainer.run_iteration() for _ in range(4)]
     scalars = records[3].extension_scalars
     assert 0.0 <= scalars["composition_guard/level_2_success"] <= 1.0

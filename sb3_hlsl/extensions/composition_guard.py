@@ -142,8 +142,8 @@ class CompositionGuard(Extension):
         measures: dict[str, float] = {}
         above = phase.level + 1
         if self.watches_success:
-            top = top_level_trained(trainer.schedule, trainer.phase_index)
-            for level in range(above, (max(top, above) if self.success_levels == "all" else above) + 1):
+            highest = top_level_trained(trainer.schedule, trainer.phase_index) if self.success_levels == "all" else 0
+            for level in range(above, max(highest, above) + 1):
                 measures[f"level_{level}_success"] = self.level_success(trainer, level)
         if self.watches_expressivity:
             held = self.hold_expressivity(trainer, lowest=above)
