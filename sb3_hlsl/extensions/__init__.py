@@ -20,6 +20,7 @@ from sb3_hlsl.extensions.base import (
 )
 from sb3_hlsl.extensions.best_phase import BestPhase
 from sb3_hlsl.extensions.beta_target import BetaTarget
+from sb3_hlsl.extensions.composition_anchor import CompositionAnchor
 from sb3_hlsl.extensions.composition_guard import CompositionGuard
 from sb3_hlsl.extensions.diversity import Diversity
 from sb3_hlsl.extensions.free_bits import FreeBits
@@ -35,6 +36,7 @@ __all__ = [
     "REMOVED_SETTINGS",
     "BestPhase",
     "BetaTarget",
+    "CompositionAnchor",
     "CompositionGuard",
     "Diversity",
     "Extension",

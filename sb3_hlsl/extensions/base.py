@@ -11,6 +11,7 @@ Points, in the order an iteration meets them:
 - :meth:`Extension.start_variant`: where the rollouts of an unbootstrapped level >= 2 phase start;
 - :meth:`Extension.selection_log_weights`: the skill selection's log weights, before resampling;
 - :meth:`Extension.loss_shaping`: the ELBO's KL floor and weight of a level;
+- :meth:`Extension.auxiliary_loss`: an extra term of every gradient step's loss of a level;
 - :meth:`Extension.guards` / :meth:`Extension.accept`: an extension that guards a phase gets
   the finished iteration and may reject it; the trainer then undoes it (the trained level's
   weights, its optimiser state and the phase's pending data go back; random streams go on);
@@ -39,6 +40,7 @@ if TYPE_CHECKING:
     from sb3_hlsl.training.records import IterationRecord
     from sb3_hlsl.training.schedule import Phase
     from sb3_hlsl.training.trainer import HLSLTrainer
+    from sb3_hlsl.training.vae import AuxiliaryLoss
 
 __all__ = [
     "EXTENSIONS",
@@ -99,6 +101,14 @@ class Extension:
     def loss_shaping(self, level: int, shaping: LossShaping) -> LossShaping:
         """The KL floor and weight of ``level``'s ELBO (``shaping``: what the earlier extensions made)."""
         return shaping
+
+    def auxiliary_loss(self, trainer: HLSLTrainer, level: int) -> AuxiliaryLoss | None:
+        """An extra term of each gradient step's loss while ``level`` trains (None: none, the default).
+
+        Called once per training call; the term (:data:`~sb3_hlsl.training.vae.AuxiliaryLoss`) gets the
+        step's number of positions and returns a scalar whose gradient joins the ELBO's.
+        """
+        return None
 
     def guards(self, trainer: HLSLTrainer, phase: Phase) -> bool:
         """Whether this extension may reject the iterations of ``phase`` (the trainer then keeps an undo point)."""

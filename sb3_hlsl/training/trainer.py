@@ -445,9 +445,10 @@ class HLSLTrainer:
             self.gradient_steps += 1
             self._hooks.on_gradient_step(level, scalars)
 
+        auxiliary = [loss for e in self.extensions if (loss := e.auxiliary_loss(self, level)) is not None]
         return train_vae(
             self.hierarchy, level, data, epochs, beta_mode, self._phase.optimizer, self.generator,
-            self.settings, self.loss_shaping(level), on_step=on_step,
+            self.settings, self.loss_shaping(level), on_step=on_step, auxiliary=auxiliary,
         )
 
     def _grid_diagnostics(self, level: int) -> dict[str, Any]:

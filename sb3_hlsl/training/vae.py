@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -17,6 +17,10 @@ from sb3_hlsl.training.loss import LossShaping, default_tail_length, elbo_loss, 
 from sb3_hlsl.training.settings import TrainSettings
 
 StepHook = Callable[[dict[str, float]], None]
+#: An extra term of a gradient step's loss (an extension's, :meth:`Extension.auxiliary_loss`): given
+#: the number of positions of the step's minibatch (rows x horizon), a scalar float64 tensor whose
+#: gradient is added to the ELBO's. It is a sum over positions, as the ELBO is.
+AuxiliaryLoss = Callable[[int], Tensor]
 
 
 class NonFiniteLossError(RuntimeError):
@@ -206,6 +210,7 @@ def train_vae(
     settings: TrainSettings,
     shaping: LossShaping,
     on_step: StepHook | None = None,
+    auxiliary: Sequence[AuxiliaryLoss] = (),
 ) -> TrainStats:
     """Train level ``level`` on ``data`` for ``epochs`` epochs (reshuffled each epoch).
 
@@ -213,7 +218,8 @@ def train_vae(
     the KL floor and weight. Beta follows ``beta_mode`` ("logistic" restarts at every call and rises
     to ``shaping.beta_target``; "const" is ``shaping.beta_target``, 1 in the reference). Each step
     clips gradients element-wise to [-grad_clip_value, grad_clip_value], then to global norm
-    ``grad_clip_norm``.
+    ``grad_clip_norm``. ``auxiliary``: extra loss terms added to every step's ELBO (the logged loss
+    is their total; reconstruction and KL stay the ELBO's).
     Raises :class:`NonFiniteLossError` BEFORE the optimiser step if the loss or a gradient is not
     finite, so the parameters stay the last good ones.
     """
@@ -248,13 +254,16 @@ def train_vae(
             lower = None if features is None else features[idx]
             weights = (normal_all, tail_all) if level == 1 else (normal_all[idx], tail_all[idx])
             terms = elbo_terms(hierarchy, level, batch, eps, mask_padding, beta, lower, weights, free_bits)
+            total = terms.total
+            for extra in auxiliary:
+                total = total + extra(len(idx) * batch.horizon)
             for p in params:  # zero_grad(set_to_none=True) without its per-call profiling wrapper
                 p.grad = None
-            terms.total.backward()
+            total.backward()
             norm = clip_gradients_([p.grad for p in params if p.grad is not None], clip_value, clip_norm)
             # One read-back per step for everything the checks and the logs need.
             loss_value, reconstruction, kl, grad_norm = torch.stack(
-                (terms.total.detach(), terms.reconstruction.detach(), terms.kl.detach(), norm.double())
+                (total.detach(), terms.reconstruction.detach(), terms.kl.detach(), norm.double())
             ).tolist()
             if not all(math.isfinite(v) for v in (loss_value, grad_norm)):
                 raise NonFiniteLossError(
