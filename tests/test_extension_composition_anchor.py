@@ -5,8 +5,10 @@ from __future__ import annotations
 import gymnasium as gym
 import pytest
 import torch
+from conftest import assert_same_weights, policy_weights, tiny_model
 
 import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
+from sb3_hlsl import HLSL
 from sb3_hlsl.extensions import CompositionAnchor, ExtensionError
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.training.schedule import as_schedule
@@ -111,6 +113,19 @@ def test_a_run_saved_in_the_anchored_phase_resumes_to_the_same_weights():
     run_to_end(resumed)
     a, b = weights(reference), weights(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_model_zip_saved_in_the_anchored_phase_resumes_to_the_same_weights(tmp_path):
+    options = {"schedule": SCHEDULE, "n_levels": 2, "extensions": [CompositionAnchor(surviving_only=False)]}
+    reference = tiny_model(**options).learn()
+    model = tiny_model(**options)
+    while model.trainer.iterations_done < 3:  # one iteration into the anchored phase
+        model.trainer.run_iteration()
+    model.save(tmp_path / "mid.zip")
+    resumed = HLSL.load(tmp_path / "mid.zip", env=gym.make("CartPole-mod"))
+    assert resumed.extensions == [CompositionAnchor(surviving_only=False)]
+    resumed.learn(reset_num_timesteps=False)
+    assert_same_weights(policy_weights(reference), policy_weights(resumed))
 
 
 def test_the_anchor_checks_its_fields_and_the_hierarchy():
