@@ -1,6 +1,6 @@
 """The paired retraining table of docs/upper-levels.md from the retrain7_*.json files beside this script.
 
-    python experiments/results/upper_levels/anchor/retrain_table.py > experiments/results/upper_levels/anchor/retrain7.md
+    cd experiments/results/upper_levels/anchor && python retrain_table.py > retrain7.md
 """
 
 import json
