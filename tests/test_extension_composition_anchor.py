@@ -128,6 +128,24 @@ def test_a_model_zip_saved_in_the_anchored_phase_resumes_to_the_same_weights(tmp
     assert_same_weights(policy_weights(reference), policy_weights(resumed))
 
 
+def test_on_a_box_of_actions_the_anchor_keeps_the_mean_actions():
+    options = {"schedule": SCHEDULE, "n_levels": 2}
+    plain = tiny_model("Pendulum-v1", **options, extensions=[CompositionAnchor(weight=0.0)])
+    anchored = tiny_model("Pendulum-v1", **options, extensions=[CompositionAnchor(weight=8.0)])
+    records = {}
+    for name, model in (("plain", plain), ("anchored", anchored)):
+        while not model.trainer.done:
+            record = model.trainer.run_iteration()
+        records[name] = record.extension_scalars
+    # Pendulum never terminates: every step of the grid's level-2 rollouts is a record
+    kept = anchored.extensions[0].state_dict()["records"]
+    grid_size = len(anchored.trainer.grid)
+    assert len(kept["levels"]) == grid_size * anchored.hierarchy.horizon(2)
+    assert kept["targets"].shape[1] == 1 and records["anchored"]["composition_anchor/kl"] > 0.0
+    # the mean actions moved less from the phase-start ones with the anchor
+    assert records["anchored"]["composition_anchor/level_2_error"] < records["plain"]["composition_anchor/level_2_error"]
+
+
 def test_the_anchor_checks_its_fields_and_the_hierarchy():
     with pytest.raises(ExtensionError, match="weight must be >= 0"):
         CompositionAnchor(weight=-1.0)
