@@ -143,7 +143,8 @@ def test_on_a_box_of_actions_the_anchor_keeps_the_mean_actions():
     assert len(kept["levels"]) == grid_size * anchored.hierarchy.horizon(2)
     assert kept["targets"].shape[1] == 1 and records["anchored"]["composition_anchor/kl"] > 0.0
     # the mean actions moved less from the phase-start ones with the anchor
-    assert records["anchored"]["composition_anchor/level_2_error"] < records["plain"]["composition_anchor/level_2_error"]
+    error = {name: scalars["composition_anchor/level_2_error"] for name, scalars in records.items()}
+    assert error["anchored"] < error["plain"]
 
 
 def test_the_anchor_checks_its_fields_and_the_hierarchy():
