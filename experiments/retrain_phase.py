@@ -20,7 +20,6 @@ import argparse
 import json
 import pathlib
 import time
-from collections import defaultdict
 from typing import Any
 
 import gymnasium as gym
@@ -28,23 +27,8 @@ import gymnasium as gym
 import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
 from sb3_hlsl import HLSL
 from sb3_hlsl.extensions import CompositionGuard, extension_from_dict
+from sb3_hlsl.runs.overrides import OverrideError, apply_overrides
 from sb3_hlsl.training.schedule import top_level_trained
-
-
-def parse_sets(items: list[str]) -> list[dict[str, Any]]:
-    """``NAME.FIELD=VALUE`` (VALUE as JSON, else a string) -> one config dict per extension, in order."""
-    configs: dict[str, dict[str, Any]] = defaultdict(dict)
-    for item in items:
-        key, sep, raw = item.partition("=")
-        name, dot, field = key.partition(".")
-        if not sep or not dot:
-            raise SystemExit(f"--set takes NAME.FIELD=VALUE, got {item!r}")
-        try:
-            value = json.loads(raw)
-        except json.JSONDecodeError:
-            value = raw
-        configs[name][field] = value
-    return [{"name": name, **fields} for name, fields in configs.items()]
 
 
 def main() -> None:
@@ -52,7 +36,7 @@ def main() -> None:
     parser.add_argument("run", type=pathlib.Path, help="a run folder with checkpoints/phase_XX_levelL.zip")
     parser.add_argument("--phase", type=int, required=True, help="the phase to retrain (>= 1)")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME.FIELD=VALUE",
-                        help="an extension field for the retraining (repeatable)")
+                        help="an extension field for the retraining, as sb3-hlsl train's --set (repeatable)")
     parser.add_argument("--json", type=pathlib.Path, help="write the per-iteration rows here")
     args = parser.parse_args()
     if args.phase < 1:
@@ -64,7 +48,11 @@ def main() -> None:
     trainer = model.trainer
     if trainer.phase_index != args.phase or trainer.iteration != 0:
         raise SystemExit(f"{before[0]} is not the start of phase {args.phase} (it is at phase {trainer.phase_index})")
-    extensions = [extension_from_dict(config) for config in parse_sets(args.sets)]
+    try:
+        configs = apply_overrides({"extensions": []}, args.sets)["extensions"]
+    except OverrideError as error:
+        raise SystemExit(str(error)) from None
+    extensions = [extension_from_dict(config) for config in configs]
     for extension in extensions:
         extension.bind(trainer)
     trainer.extensions = extensions

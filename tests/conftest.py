@@ -159,3 +159,28 @@ def tiny_hierarchy(seed: int = 0) -> SkillHierarchy:
         for p in model.parameters():
             p.mul_(3.0)
     return model
+
+
+#: TrainSettings of the tiny trainers below: a 4 x 4 grid, few random sequences, a short bootstrap buffer
+FAST_TRAINING: dict[str, Any] = {"grid_points_per_dim": 4, "primitive_random_sequences": 16, "bootstrap_buffer": 100}
+
+
+def tiny_trainer(schedule: list[dict[str, Any]], extensions=(), config: HierarchyConfig | None = None):
+    """A seeded CartPole-mod ``HLSLTrainer`` on ``schedule`` (phase dicts); ``config``: 2 levels by default."""
+    import gymnasium as gym
+
+    import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
+    from sb3_hlsl.training.schedule import as_schedule
+    from sb3_hlsl.training.settings import TrainSettings
+    from sb3_hlsl.training.trainer import HLSLTrainer
+
+    config = config or HierarchyConfig(n_levels=2)
+    torch.manual_seed(0)
+    hierarchy = SkillHierarchy(4, 2, (1, 2, 3), config)
+    return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(schedule, config.n_levels),
+                       TrainSettings(**FAST_TRAINING), seed=0, extensions=extensions)
+
+
+def trainer_weights(trainer) -> dict[str, torch.Tensor]:
+    """A detached copy of every tensor of the trainer's hierarchy."""
+    return {k: v.detach().clone() for k, v in trainer.hierarchy.state_dict().items()}

@@ -5,14 +5,13 @@ from __future__ import annotations
 import gymnasium as gym
 import pytest
 import torch
-from conftest import assert_same_weights, policy_weights, tiny_model
+from conftest import assert_same_weights, policy_weights, tiny_model, tiny_trainer, trainer_weights
 
 import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
 from sb3_hlsl import HLSL
 from sb3_hlsl.extensions import CompositionAnchor, ExtensionError
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.training.schedule import as_schedule
-from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.training.trainer import HLSLTrainer
 
 #: level 1, level 2, then a primitive retraining bootstrapped on level 2 (the anchored phase)
@@ -21,18 +20,10 @@ SCHEDULE = [
     {"level": 2, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 2, "const_epochs": 2},
     {"level": 1, "iterations": 3, "annealed_iterations": 1, "bootstrap": 2, "initial_epochs": 2, "const_epochs": 2},
 ]
-FAST = {"grid_points_per_dim": 4, "primitive_random_sequences": 16, "bootstrap_buffer": 100}
 
 
 def make_trainer(extensions=()) -> HLSLTrainer:
-    torch.manual_seed(0)
-    hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=2))
-    return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(SCHEDULE, 2), TrainSettings(**FAST),
-                       seed=0, extensions=extensions)
-
-
-def weights(trainer: HLSLTrainer) -> dict[str, torch.Tensor]:
-    return {k: v.detach().clone() for k, v in trainer.hierarchy.state_dict().items()}
+    return tiny_trainer(SCHEDULE, extensions)
 
 
 def run_to_end(trainer: HLSLTrainer) -> list:
@@ -45,7 +36,7 @@ def run_to_end(trainer: HLSLTrainer) -> list:
 def test_the_anchor_at_weight_0_measures_without_touching_the_run():
     plain, measured = make_trainer(), make_trainer([CompositionAnchor(weight=0.0, surviving_only=False)])
     plain_records, records = run_to_end(plain), run_to_end(measured)
-    a, b = weights(plain), weights(measured)
+    a, b = trainer_weights(plain), trainer_weights(measured)
     assert all(torch.equal(a[k], b[k]) for k in a)  # the same training, bit for bit
     assert [r.train.gradient_steps for r in plain_records] == [r.train.gradient_steps for r in records]
     assert measured.env_steps > plain.env_steps  # its rollouts of level 2 count as env steps
@@ -67,7 +58,7 @@ def test_the_anchor_at_weight_0_measures_without_touching_the_run():
     surviving = make_trainer([CompositionAnchor(weight=1.0)])
     surviving_records = run_to_end(surviving)
     assert surviving_records[2].extension_scalars == {"composition_anchor/positions": 0.0}
-    assert all(torch.equal(a[k], weights(surviving)[k]) for k in a)  # nothing to anchor: the plain run
+    assert all(torch.equal(a[k], trainer_weights(surviving)[k]) for k in a)  # nothing to anchor: the plain run
 
 
 def test_the_anchor_keeps_what_level_2_makes_the_primitive_do():
@@ -77,7 +68,7 @@ def test_the_anchor_keeps_what_level_2_makes_the_primitive_do():
     for trainer in (plain, anchored):
         for _ in range(2):  # level 1, level 2: both runs are the same model here
             trainer.run_iteration()
-    assert all(torch.equal(weights(plain)[k], weights(anchored)[k]) for k in weights(plain))
+    assert all(torch.equal(trainer_weights(plain)[k], trainer_weights(anchored)[k]) for k in trainer_weights(plain))
     plain_records, records = run_to_end(plain), run_to_end(anchored)
     # the same phase-start records, since the runs were equal at the phase start
     kept = anchored.extensions[0].state_dict()["records"]
@@ -94,7 +85,7 @@ def test_the_anchor_keeps_what_level_2_makes_the_primitive_do():
     agreement = [r.extension_scalars["composition_anchor/level_2_agreement"] for r in (plain_records[-1], records[-1])]
     assert agreement[1] >= agreement[0]
     # ... while it still trained its own skills (the gradient reaches level 1 only)
-    a, b = weights(plain), weights(anchored)
+    a, b = trainer_weights(plain), trainer_weights(anchored)
     level2 = [k for k in a if k.startswith("levels.1.")]
     assert level2 and all(torch.equal(a[k], b[k]) for k in level2)
     assert any(not torch.equal(a[k], b[k]) for k in a if k.startswith("levels.0.decoder"))
@@ -111,7 +102,7 @@ def test_a_run_saved_in_the_anchored_phase_resumes_to_the_same_weights():
     resumed.hierarchy.load_state_dict(stopped.hierarchy.state_dict())
     resumed.load_state_dict(state)
     run_to_end(resumed)
-    a, b = weights(reference), weights(resumed)
+    a, b = trainer_weights(reference), trainer_weights(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import copy
 
-import gymnasium as gym
 import pytest
 import torch
-from conftest import tiny_model
+from conftest import tiny_model, tiny_trainer, trainer_weights
 
 import sb3_hlsl.envs  # noqa: F401  (registers CartPole-mod)
 from sb3_hlsl.extensions import CompositionGuard, ExtensionError
 from sb3_hlsl.model import HierarchyConfig, SkillHierarchy
 from sb3_hlsl.training.schedule import as_schedule
-from sb3_hlsl.training.settings import TrainSettings
 from sb3_hlsl.training.trainer import HLSLTrainer
 
 GUARDED_SCHEDULE = [
@@ -21,26 +19,15 @@ GUARDED_SCHEDULE = [
     {"level": 2, "iterations": 1, "annealed_iterations": 0, "initial_epochs": 1, "const_epochs": 1},
     {"level": 1, "iterations": 3, "annealed_iterations": 1, "bootstrap": 2, "initial_epochs": 1, "const_epochs": 1},
 ]
-FAST = {"grid_points_per_dim": 4, "primitive_random_sequences": 16, "bootstrap_buffer": 100}
 
 
 def make_trainer(extensions=()) -> HLSLTrainer:
-    torch.manual_seed(0)
-    hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=2))
-    return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(GUARDED_SCHEDULE, 2), TrainSettings(**FAST),
-                       seed=0, extensions=extensions)
+    return tiny_trainer(GUARDED_SCHEDULE, extensions)
 
 
 def three_level_trainer(schedule, extensions) -> HLSLTrainer:
     """A tiny 3-level CartPole-mod trainer on ``schedule`` (phase dicts), seeded as :func:`make_trainer`."""
-    torch.manual_seed(0)
-    hierarchy = SkillHierarchy(4, 2, (1, 2, 3), HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=3))
-    return HLSLTrainer(hierarchy, gym.make("CartPole-mod"), as_schedule(schedule, 3), TrainSettings(**FAST),
-                       seed=0, extensions=extensions)
-
-
-def weights(trainer: HLSLTrainer) -> dict[str, torch.Tensor]:
-    return {k: v.detach().clone() for k, v in trainer.hierarchy.state_dict().items()}
+    return tiny_trainer(schedule, extensions, HierarchyConfig(n_levels=3, chunk_length=3, n_chunks=3))
 
 
 def test_the_guard_measures_without_touching_the_run_and_is_inert_when_nothing_breaks():
@@ -53,7 +40,7 @@ def test_the_guard_measures_without_touching_the_run_and_is_inert_when_nothing_b
     for r in records[2:]:
         assert 0.0 <= r.extension_scalars["composition_guard/level_2_success"] <= 1.0
         assert r.extension_scalars["composition_guard/undone"] == 0.0 and not r.undone
-    a, b = weights(plain), weights(guarded)
+    a, b = trainer_weights(plain), trainer_weights(guarded)
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert guarded.env_steps > plain.env_steps  # its rollouts count as env steps
     # measuring draws nothing from the run's streams and gives the same number twice
@@ -73,14 +60,14 @@ def test_the_guard_undoes_an_iteration_that_breaks_level_2():
     # Pretend level 2 was far better at the phase start than any model can be: the next iteration
     # must count as breaking it, and be undone.
     guard.load_state_dict({"reference": 3.0})
-    before = weights(trainer)
+    before = trainer_weights(trainer)
     optimizer_before = copy.deepcopy(state.optimizer.state_dict())
     pending, epochs = state.pending, state.pending_epochs
     steps_before = trainer.env_steps
     with pytest.warns(UserWarning, match="dropped level 2's success .* the iteration was undone"):
         record = trainer.run_iteration()
     assert record.undone and record.extension_scalars["composition_guard/undone"] == 1.0
-    after = weights(trainer)
+    after = trainer_weights(trainer)
     assert all(torch.equal(before[k], after[k]) for k in before)  # every level as before the iteration
     restored = trainer._phase  # mid-phase: the last iteration is still to come
     assert restored is state and restored.pending is pending and restored.pending_epochs == epochs
@@ -142,7 +129,7 @@ def test_the_expressivity_guard_is_inert_on_a_level_that_starts_dead():
     # the tiny model's level 2 drops the pole at once (a hold share near 0): nothing is undone, the same run
     assert all(r.extension_scalars["composition_guard/level_2_hold"] < 0.01 for r in records[2:])
     assert not any(r.undone for r in records)
-    a, b = weights(plain), weights(guarded)
+    a, b = trainer_weights(plain), trainer_weights(guarded)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -191,12 +178,12 @@ def test_the_guard_on_bootstrapped_phases_watches_level_3_in_a_level_2_retrainin
     guard = trainer.extensions[0]
     assert isinstance(guard, CompositionGuard)
     guard.load_state_dict({"reference": {"level_3_success": 3.0}})
-    before = weights(trainer)
+    before = trainer_weights(trainer)
     with pytest.warns(UserWarning, match=r"phase 3 \(level 2\), iteration 1: the retrained level 2 dropped "
                                          r"level 3's success from 300% to \d+%; the iteration was undone"):
         record = trainer.run_iteration()
     assert record.undone and trainer.done
-    after = weights(trainer)
+    after = trainer_weights(trainer)
     assert all(torch.equal(before[k], after[k]) for k in before)  # level 2 as before the iteration
     with pytest.raises(ExtensionError, match="phases must be one of 'primitive', 'bootstrapped', got 'all'"):
         CompositionGuard(phases="all")
@@ -224,12 +211,12 @@ def test_the_guard_on_every_level_above_watches_level_3_in_a_primitive_retrainin
     assert isinstance(guard, CompositionGuard)
     # level 2 kept, level 3 broken: undone, and the warning names level 3 alone
     guard.load_state_dict({"reference": {"level_2_success": 0.0, "level_3_success": 3.0}})
-    before = weights(trainer)
+    before = trainer_weights(trainer)
     with pytest.warns(UserWarning, match=r"phase 3 \(level 1\), iteration 1: the retrained primitives dropped "
                                          r"level 3's success from 300% to \d+%; the iteration was undone"):
         record = trainer.run_iteration()
     assert record.undone and trainer.done
-    after = weights(trainer)
+    after = trainer_weights(trainer)
     assert all(torch.equal(before[k], after[k]) for k in before)
     with pytest.raises(ExtensionError, match="success_levels must be one of 'next', 'all', got 'top'"):
         CompositionGuard(success_levels="top")

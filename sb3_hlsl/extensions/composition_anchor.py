@@ -52,8 +52,8 @@ class CompositionAnchor(Extension):
     Logs per iteration of a primitive retraining: ``positions`` (the records kept), ``kl`` (the mean
     anchor KL of the iteration's gradient steps; 0 with ``weight=0``) and ``level_L_agreement``: the
     share of level L's recorded positions where the new primitive's argmax action is the phase-start
-    one (continuous: ``level_L_error``, the mean absolute change of the mean action). With ``weight=0`` it only
-    measures: a run trains exactly as without it.
+    one (continuous: ``level_L_error``, the mean absolute change of the mean action). With
+    ``weight=0`` it only measures: a run trains exactly as without it.
 
     :param weight: anchor positions per ELBO position in each gradient step (>= 0); 1 weighs the
         composition as much as the primitive's own data.
