@@ -62,8 +62,10 @@ def test_the_best_phase_survives_a_save_and_resume(tmp_path, monkeypatch):
 def test_best_phase_rejects_bad_fields_and_envs_without_planner_tasks():
     with pytest.raises(ExtensionError, match="episodes must be an integer >= 1"):
         BestPhase(episodes=0)
-    with pytest.raises(ExtensionError, match="tasks must be a non-empty list of"):
+    with pytest.raises(ExtensionError, match="tasks must be a list of"):
         BestPhase(tasks=["fly"])
+    with pytest.raises(ExtensionError, match=r"tasks=\[\] has nothing to score: .* or survival=true"):
+        BestPhase(tasks=[])
     with pytest.raises(ExtensionError, match="from_phase must be None or a phase index >= 0"):
         BestPhase(from_phase=-1)
     with pytest.raises(ExtensionError, match="survival must be true or false"):
@@ -116,3 +118,35 @@ def test_with_survival_the_score_is_the_planners_times_the_top_levels_survival()
     ends = [r.extension_scalars for r in records if "best_phase/score" in r.extension_scalars]
     assert len(ends) == 2 and all(0.0 <= e["best_phase/survival"] <= 1.0 for e in ends)
     assert all(e["best_phase/score"] <= e["best_phase/survival"] + 1e-12 for e in ends)  # a share <= 1, times it
+
+
+def test_with_no_tasks_the_score_is_the_upper_levels_mean_survival():
+    plain = tiny_model().learn()
+    model = tiny_model(extensions=[BestPhase(tasks=[], survival=True, survival_starts=3)])
+    records = []
+    while not model.trainer.done:
+        records.append(model.trainer.run_iteration())
+    assert_same_weights(policy_weights(plain), policy_weights(model))  # measuring changes no training
+    ends = [r.extension_scalars for r in records if "best_phase/score" in r.extension_scalars]
+    assert len(ends) == 2
+    best = model.trainer.extensions[0]
+    assert isinstance(best, BestPhase) and best.survival_only
+    for e in ends:
+        levels = [e["best_phase/survival_level_2"], e["best_phase/survival_level_3"]]
+        assert all(0.0 <= v <= 1.0 for v in levels)
+        assert e["best_phase/score"] == pytest.approx(sum(levels) / 2)
+        assert e["best_phase/survival"] == e["best_phase/survival_level_3"]
+    # the run ends with the chosen phase's weights: measured again from the same starts, its survival
+    chosen = ends[int(ends[-1]["best_phase/best_phase"]) - 3]
+    assert best.level_survival(model.trainer, 2) == chosen["best_phase/survival_level_2"]
+    assert best.level_survival(model.trainer, 3) == chosen["best_phase/survival_level_3"]
+
+
+def test_survival_alone_needs_no_planner_tasks():
+    """Pendulum has no planner tasks and never terminates: every level survives, and the score says so."""
+    model = tiny_model("Pendulum-v1", extensions=[BestPhase(tasks=[], survival=True, survival_starts=2)])
+    records = []
+    while not model.trainer.done:
+        records.append(model.trainer.run_iteration())
+    ends = [r.extension_scalars for r in records if "best_phase/score" in r.extension_scalars]
+    assert [e["best_phase/score"] for e in ends] == [1.0, 1.0]

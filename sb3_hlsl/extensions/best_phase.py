@@ -51,16 +51,24 @@ class BestPhase(Extension):
     codes that do): on seeds 0-4 the best phase by expressivity alone left level 3's survival >= 95%
     on 2 seeds, this on 4 (docs/upper-levels.md).
 
-    The planner knows CartPole-mod's tasks only: other envs get a clear error.
+    The planner knows CartPole-mod's tasks only: other envs get a clear error, unless ``tasks=[]``
+    with ``survival=True``. Then the score is survival alone, on any env: the mean over the levels
+    >= 2 trained so far of each level's survival from reset, measured as above. On Hopper-v5 a
+    level's survival swings across phases as on CartPole-mod (seed 0's level 3: 92% of its
+    training grid standing after phase 12, 0% at the end; docs/envs.md), and survival is what
+    there is to judge without a planner. The mean, not the top level alone, so that a run whose
+    top level never stands still ends with a level 2 that does.
 
     Logs at the end of every phase it scores: ``score``, ``best_score`` and ``best_phase``, and with
-    ``survival`` the phase's ``survival``.
+    ``survival`` the phase's ``survival`` (the top level's); with ``tasks=[]`` also
+    ``survival_level_<L>`` for every level it measured.
 
     :param from_phase: the first schedule phase whose end is a candidate; None: the first phase
         that trains the top level (before it the hierarchy has no top level to judge).
     :param episodes: planner episodes per task (>= 1).
     :param seed: the first reset seed of the planner's episodes.
-    :param tasks: expressivity tasks (names of :data:`~sb3_hlsl.planning.EXPRESSIVITY_TASKS`).
+    :param tasks: expressivity tasks (names of :data:`~sb3_hlsl.planning.EXPRESSIVITY_TASKS`);
+        ``[]`` with ``survival=True``: score survival alone (any env).
     :param survival: multiply the score by the top level's survival from reset.
     :param survival_starts: reset states per probe code of the survival measurement (>= 1).
     """
@@ -78,6 +86,7 @@ class BestPhase(Extension):
     )
     _primitive: dict[str, float] | None = field(default=None, init=False, repr=False, compare=False)
     _survival: float = field(default=0.0, init=False, repr=False, compare=False)
+    _level_survival: dict[int, float] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         from sb3_hlsl.planning.expressivity import EXPRESSIVITY_TASKS
@@ -90,13 +99,19 @@ class BestPhase(Extension):
             raise ExtensionError(f"BestPhase.episodes must be an integer >= 1, got {e!r}")
         if not is_int_at_least(self.seed, 0):
             raise ExtensionError(f"BestPhase.seed must be an integer >= 0, got {self.seed!r}")
-        if isinstance(self.tasks, str) or not self.tasks or any(t not in EXPRESSIVITY_TASKS for t in self.tasks):
+        if (isinstance(self.tasks, str) or not isinstance(self.tasks, list | tuple)
+                or any(t not in EXPRESSIVITY_TASKS for t in self.tasks)):
             raise ExtensionError(
-                f"BestPhase.tasks must be a non-empty list of {sorted(EXPRESSIVITY_TASKS)}, got {self.tasks!r}"
+                f"BestPhase.tasks must be a list of {sorted(EXPRESSIVITY_TASKS)}, got {self.tasks!r}"
             )
         self.tasks = list(self.tasks)
         if not isinstance(self.survival, bool):
             raise ExtensionError(f"BestPhase.survival must be true or false, got {self.survival!r}")
+        if not self.tasks and not self.survival:
+            raise ExtensionError(
+                "BestPhase with tasks=[] has nothing to score: give planner tasks, or survival=true to score "
+                "the levels' survival alone"
+            )
         if not is_int_at_least(self.survival_starts, 1):
             raise ExtensionError(f"BestPhase.survival_starts must be an integer >= 1, got {self.survival_starts!r}")
 
@@ -108,7 +123,7 @@ class BestPhase(Extension):
                 f"BestPhase.from_phase={self.from_phase} is past the schedule's last phase "
                 f"({len(trainer.schedule) - 1}); choose a phase index in 0..{len(trainer.schedule) - 1}"
             )
-        if trainer.env_template is not None:
+        if trainer.env_template is not None and self.tasks:
             from sb3_hlsl.planning.expressivity import require_planner_env
 
             require_planner_env(trainer.env_template, "BestPhase", ExtensionError)
@@ -122,12 +137,24 @@ class BestPhase(Extension):
         top = trainer.hierarchy.n_levels
         return next(i for i, p in enumerate(trainer.schedule) if p.level == top)
 
+    @property
+    def survival_only(self) -> bool:
+        """No planner tasks: the score is the mean survival of the levels >= 2 (any env)."""
+        return not self.tasks
+
     def score(self, trainer: HLSLTrainer) -> float:
-        """Mean over levels >= 2 (those trained so far) and tasks of min(expressivity share, 1)."""
+        """Mean over levels >= 2 (those trained so far) and tasks of min(expressivity share, 1).
+
+        With no tasks: the mean over those levels of their survival from reset.
+        """
         from sb3_hlsl.planning import skill_expressivity
         from sb3_hlsl.training.schedule import top_level_trained
 
         trained = top_level_trained(trainer.schedule, trainer.phase_index)
+        if self.survival_only:
+            self._level_survival = {level: self.level_survival(trainer, level) for level in range(2, trained + 1)}
+            self._survival = self._level_survival[trained]
+            return sum(self._level_survival.values()) / len(self._level_survival)
         measured = skill_expressivity(
             trainer.hierarchy, levels=range(2, trained + 1), tasks=self.tasks, n_episodes=self.episodes,
             seed=self.seed, primitive_returns=self._primitive,
@@ -138,13 +165,17 @@ class BestPhase(Extension):
 
     def top_survival(self, trainer: HLSLTrainer, level: int) -> float:
         """The share of the probe grid's rollouts of ``level`` from reset that survive its horizon (argmax)."""
+        self._survival = self.level_survival(trainer, level)
+        return self._survival
+
+    def level_survival(self, trainer: HLSLTrainer, level: int) -> float:
+        """:meth:`top_survival` of any level, recording nothing."""
         from sb3_hlsl.evaluation.repertoire import probe_survival
 
         survived, steps = probe_survival(trainer.hierarchy, level, trainer.env_template_or_raise(),
                                          n_starts=self.survival_starts, seed=self.seed)
         trainer.count_env_steps(steps)
-        self._survival = float(survived.mean())
-        return self._survival
+        return float(survived.mean())
 
     def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
         last_iteration = trainer.iteration == phase.iterations - 1
@@ -157,6 +188,9 @@ class BestPhase(Extension):
         record.log(self.name, "score", score)
         if self.survival:
             record.log(self.name, "survival", self._survival)
+        if self.survival_only:
+            for level, alive in self._level_survival.items():
+                record.log(self.name, f"survival_level_{level}", alive)
         record.log(self.name, "best_score", self._best[0])
         record.log(self.name, "best_phase", self._best[1])
         if trainer.phase_index == len(trainer.schedule) - 1 and self._best[1] != trainer.phase_index:
