@@ -25,6 +25,21 @@ def test_novelty_is_highest_for_the_rare_behaviour_and_zero_without_spread() -> 
         behaviour_novelty(np.array([[0.0], [np.nan]]))
 
 
+def test_with_each_skill_in_its_own_density_the_novelty_is_bounded_by_log_n() -> None:
+    rng = np.random.default_rng(1)
+    common = rng.normal(0.0, 0.1, size=(40, 2))
+    for far in (5.0, 50.0):
+        features = np.vstack([common, [[far, far]]])
+        loo, own = behaviour_novelty(features), behaviour_novelty(features, leave_one_out=False)
+        assert int(np.argmax(own)) == 40 and own.min() == 0.0
+        assert own[40] <= np.log(41) + 1e-9  # an isolated skill weighs as much as a cluster, no more
+        assert loo[40] > 10 * own[40]  # leave-one-out grows with the outlier's distance
+    # the two agree on the order of skills that all have neighbours
+    spread = rng.normal(size=(60, 2))
+    loo, own = behaviour_novelty(spread), behaviour_novelty(spread, leave_one_out=False)
+    assert np.corrcoef(loo, own)[0, 1] > 0.9
+
+
 def test_effective_share_is_one_for_uniform_weights_and_one_over_n_for_one_skill() -> None:
     assert effective_share(np.zeros(8)) == pytest.approx(1.0)
     assert effective_share(np.array([0.0, -np.inf, -np.inf, -np.inf])) == pytest.approx(1.0)  # one candidate
@@ -55,6 +70,13 @@ def test_the_rare_direction_gets_more_weight_and_dropped_skills_stay_dropped() -
     assert int(np.argmax(out)) == 4  # the one skill that goes left
     assert np.all(out[:5] >= 0.0)
     assert extension.selection_log_weights(model.trainer, 1, batch, log_weights) is log_weights  # level 1: untouched
+    # an outlier far from the rest: the bounded density keeps the selection spread, leave-one-out does not
+    far = _batch([1.0, 1.1, 0.9, 1.05, 0.95, 40.0], [10] * 6)
+    shares = {}
+    for density in ("leave_one_out", "self"):
+        ext = tiny_model(extensions=[Diversity(1.0, density=density)]).trainer.extensions[0]
+        shares[density] = effective_share(ext.selection_log_weights(model.trainer, 2, far, np.zeros(6)))
+    assert shares["self"] > 0.5 > shares["leave_one_out"]
     top_only = tiny_model(extensions=[Diversity(0.5, bottom_level=3)]).trainer
     assert top_only.extensions[0].selection_log_weights(top_only, 2, batch, log_weights) is log_weights
 
@@ -84,5 +106,7 @@ def test_diversity_rejects_bad_fields_and_envs_without_a_position() -> None:
         Diversity(0.0)
     with pytest.raises(ExtensionError, match=r"Diversity.bottom_level must be a level >= 2"):
         Diversity(0.3, bottom_level=1)
+    with pytest.raises(ExtensionError, match=r"Diversity.density must be 'leave_one_out' or 'self'"):
+        Diversity(0.3, density="kde")
     with pytest.raises(ExtensionError, match="declares where its position lives"):
         tiny_model("CartPole-v1", extensions=[Diversity(0.3)])

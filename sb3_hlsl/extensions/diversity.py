@@ -18,14 +18,22 @@ if TYPE_CHECKING:
     from sb3_hlsl.training.trainer import HLSLTrainer
 
 
-def behaviour_novelty(features: np.ndarray) -> np.ndarray:
+def behaviour_novelty(features: np.ndarray, leave_one_out: bool = True) -> np.ndarray:
     """How rare each skill's behaviour is among the scored skills: ``-log`` of a kernel density.
 
-    A leave-one-out Gaussian kernel density in standardised feature space with Scott's bandwidth
+    A Gaussian kernel density in standardised feature space with Scott's bandwidth
     ``N ** (-1 / (F + 4))``. A feature with no spread carries no information and is ignored; with
     none left every novelty is 0.
 
+    Leave-one-out (a skill is not its own neighbour) has no bound: a skill d bandwidths from its
+    nearest neighbour gets about ``d**2 / 2``, so one outlier can take a selection's whole weight
+    (on Hopper-v5, level 2's effective share falls from 0.85 to 0.01 at weight 0.3). With the skill
+    in its own density (``leave_one_out=False``) the density is at least the skill's own kernel,
+    so the novelty is at most ``log N``: an isolated skill weighs as much as a cluster of skills
+    that behave alike, and ``weight=1`` is a selection uniform over behaviours.
+
     :param features: (N, F) behaviour features of the N skills (e.g. travel and final speed).
+    :param leave_one_out: leave each skill out of its own density (unbounded) or keep it (bounded).
     :returns: (N,) float64 novelty, larger for rarer behaviour; shifted so its minimum is 0.
     """
     x = np.asarray(features, dtype=np.float64)
@@ -42,7 +50,8 @@ def behaviour_novelty(features: np.ndarray) -> np.ndarray:
     z = (x - x.mean(axis=0)) / x.std(axis=0)  # (N, F')
     bandwidth = n ** (-1.0 / (z.shape[1] + 4))
     sq = ((z[:, None, :] - z[None, :, :]) ** 2).sum(axis=-1) / bandwidth**2  # (N, N)
-    np.fill_diagonal(sq, np.inf)  # leave one out: a skill is not its own neighbour
+    if leave_one_out:
+        np.fill_diagonal(sq, np.inf)  # a skill is not its own neighbour
     nearest = sq.min(axis=1, keepdims=True)  # (N, 1), for a stable log-sum-exp
     log_density = -0.5 * nearest[:, 0] + np.log(np.exp(-0.5 * (sq - nearest)).sum(axis=1))
     novelty = -log_density
@@ -76,6 +85,9 @@ class Diversity(Extension):
     to zero (3 of 5 seeds at 0.3, on top of the default recipe); with free bits no level
     collapses, at a cost in level-3 survival. Off by default.
 
+    ``density="self"`` bounds the novelty at ``log N`` (:func:`behaviour_novelty`); the default,
+    ``"leave_one_out"``, is what the measurements before 2026-12-23 used.
+
     Needs an env that declares its position (``hlsl_descriptor.position_dim``, as CartPole-mod
     does); the velocity feature is used where the env declares it.
 
@@ -85,12 +97,15 @@ class Diversity(Extension):
 
     :param weight: the novelty's weight in the log selection weights (> 0).
     :param bottom_level: the lowest level it applies to (>= 2); ``3``: the top level alone.
+    :param density: ``"leave_one_out"`` (unbounded novelty) or ``"self"`` (each skill in its own
+        density: novelty at most ``log N``).
     """
 
     name = "diversity"
 
     weight: float = 0.3
     bottom_level: int = 2
+    density: str = "leave_one_out"
     _descriptor: EnvDescriptor | None = field(default=None, init=False, repr=False, compare=False)
     _shares: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -101,6 +116,8 @@ class Diversity(Extension):
         self.weight = float(w)
         if not is_int_at_least(self.bottom_level, 2):
             raise ExtensionError(f"Diversity.bottom_level must be a level >= 2, got {self.bottom_level!r}")
+        if self.density not in ("leave_one_out", "self"):
+            raise ExtensionError(f"Diversity.density must be 'leave_one_out' or 'self', got {self.density!r}")
 
     def bind(self, trainer: HLSLTrainer) -> None:
         if trainer.env_template is not None:
@@ -139,7 +156,9 @@ class Diversity(Extension):
         if descriptor.velocity_dim is not None:
             features.append(obs[:, window - 1, descriptor.velocity_dim])
         novelty = np.zeros(len(log_weights))
-        novelty[candidates] = behaviour_novelty(torch.stack(features, dim=1).numpy()[candidates])
+        novelty[candidates] = behaviour_novelty(
+            torch.stack(features, dim=1).numpy()[candidates], leave_one_out=self.density == "leave_one_out"
+        )
         out = log_weights + self.weight * novelty
         self._shares = (effective_share(log_weights), effective_share(out))
         return out
