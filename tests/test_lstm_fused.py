@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import pathlib
+import time
 
 import pytest
 import torch
@@ -126,3 +128,20 @@ def test_lower_encoder_features_give_the_same_posterior() -> None:
         torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="lower_features"):
         model.encode(3, obs, lengths=lengths, lower_features=features[:, :2])
+
+
+def test_a_stale_build_lock_is_removed_and_a_fresh_one_kept(tmp_path, monkeypatch):
+    """A lock left by a killed build would hang every later load: one older than the limit goes, with a warning."""
+    from torch.utils import cpp_extension as loader
+
+    monkeypatch.setenv("TORCH_EXTENSIONS_DIR", str(tmp_path))
+    lock = pathlib.Path(loader._get_build_directory("probe", False)) / "lock"
+    lock.touch()
+    lstm._remove_stale_build_lock(loader, "probe")  # a build in progress: its lock stays
+    assert lock.exists()
+    old = time.time() - lstm.STALE_BUILD_LOCK_SECONDS - 60
+    os.utime(lock, (old, old))
+    with pytest.warns(RuntimeWarning, match="removing a stale C\\+\\+ build lock"):
+        lstm._remove_stale_build_lock(loader, "probe")
+    assert not lock.exists()
+    lstm._remove_stale_build_lock(loader, "probe")  # no lock: nothing to do

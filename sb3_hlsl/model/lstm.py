@@ -16,6 +16,8 @@ loop, the reference both are tested against (also in float64 with ``gradcheck``)
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
 import time
 import warnings
@@ -138,6 +140,33 @@ def lstm_backend() -> str:
     return _BACKEND["name"]
 
 
+#: a build lock older than this was left by a process killed while it built (a build takes ~40 s)
+STALE_BUILD_LOCK_SECONDS = 15 * 60
+
+
+def _remove_stale_build_lock(loader: Any, name: str) -> None:
+    """Remove the extension's build lock if a killed build left it behind.
+
+    torch's loader takes a lock file in the build folder on every load and waits, without a
+    timeout, for any lock it finds to go away: a process killed inside that window (Ctrl-C during
+    the first build, a sweep worker killed by its scheduler) leaves one that hangs every later run.
+    """
+    try:
+        lock = os.path.join(loader._get_build_directory(name, False), "lock")
+        age = time.time() - os.path.getmtime(lock)
+    except (AttributeError, OSError):
+        return  # no lock (the normal case), or a torch whose loader keeps its folder elsewhere
+    if age > STALE_BUILD_LOCK_SECONDS:
+        warnings.warn(
+            f"sb3_hlsl: removing a stale C++ build lock ({lock}, {age / 60:.0f} min old), left by a process "
+            "killed while it built the LSTM extension",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        with contextlib.suppress(OSError):
+            os.remove(lock)
+
+
 def cpp_extension() -> Any | None:
     """The compiled C++ recurrence (built once per machine, about 40 s, then cached by torch), or None.
 
@@ -152,16 +181,17 @@ def cpp_extension() -> Any | None:
             os.environ["PATH"] = ninja.BIN_DIR + os.pathsep + os.environ.get("PATH", "")
             from torch.utils import cpp_extension as loader
 
-            source = os.path.join(os.path.dirname(__file__), "lnlstm_cpu.cpp")
+            source = os.path.abspath(os.path.join(os.path.dirname(__file__), "lnlstm_cpu.cpp"))
             # The loops vectorise best with AVX2; the build is cached per instruction set, so a
-            # shared cache folder never hands a machine code it cannot run.
+            # shared cache folder never hands a machine code it cannot run. It is also cached per
+            # install: two checkouts sharing one folder would rebuild it for each other in turn.
             wide = torch.backends.cpu.get_cpu_capability() in ("AVX2", "AVX512")
             flags = ["-O3", "-fno-trapping-math"] + (["-mavx2", "-mfma"] if wide else [])
+            install = hashlib.sha1(source.encode()).hexdigest()[:8]
+            name = "sb3_hlsl_lnlstm_cpu" + ("_avx2" if wide else "") + "_" + install
+            _remove_stale_build_lock(loader, name)
             start = time.perf_counter()
-            _CPP["module"] = loader.load(
-                name="sb3_hlsl_lnlstm_cpu" + ("_avx2" if wide else ""), sources=[source], extra_cflags=flags,
-                verbose=False,
-            )
+            _CPP["module"] = loader.load(name=name, sources=[source], extra_cflags=flags, verbose=False)
             _CPP["build_seconds"] = time.perf_counter() - start
         except Exception as err:  # any build or load failure: the slower Python loops still work
             warnings.warn(
