@@ -28,7 +28,7 @@ import torch
 
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs import env_descriptor, make_batch_env
-from sb3_hlsl.extensions.diversity import behaviour_novelty, effective_share
+from sb3_hlsl.extensions.diversity import behaviour_features, behaviour_novelty, effective_share
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import selection_log_weights
 from sb3_hlsl.training.loss import kl_standard_normal
@@ -72,28 +72,24 @@ def main() -> None:
     cap = trainer.settings.length_floor_ratio * hierarchy.horizon(args.level)
     paper = selection_log_weights(kl, lengths, cap)  # (N,)
     candidates = np.isfinite(paper)
-    window = int(lengths[candidates].min())
-    obs = batch.observations.double().numpy()  # (N, T, obs_dim)
-    p = descriptor.position_dim
-    features = [obs[:, window - 1, p] - obs[:, 0, p]]
-    if descriptor.velocity_dim is not None:
-        features.append(obs[:, window - 1, descriptor.velocity_dim])
+    features, window = behaviour_features(batch, candidates, descriptor)  # (N, F): travel over the window, speed
     selections = {"paper": paper}
     for density in ("leave_one_out", "self"):
         novelty = np.zeros(len(paper))
-        novelty[candidates] = behaviour_novelty(np.stack(features, axis=1)[candidates],
-                                                leave_one_out=density == "leave_one_out")
+        novelty[candidates] = behaviour_novelty(features[candidates], leave_one_out=density == "leave_one_out")
         selections[f"{args.weight} {density}"] = paper + args.weight * novelty
     horizon = hierarchy.horizon(args.level)
     survived = (lengths >= horizon).astype(float)
-    final_travel = np.array([obs[i, lengths[i] - 1, p] - obs[i, 0, p] for i in range(len(grid))])
+    obs = batch.observations.double().numpy()  # (N, T, obs_dim)
+    p = descriptor.position_dim
+    final_travel = obs[np.arange(len(grid)), lengths - 1, p] - obs[:, 0, p]  # (N,)
     rows = {}
     for name, lw in selections.items():
         rows[name] = {
             "effective_share": effective_share(lw),
             "survival": weighted(survived, lw),
             "length": weighted(lengths.astype(float), lw),
-            "travel_window": weighted(features[0], lw),
+            "travel_window": weighted(features[:, 0], lw),
             "abs_travel_final": weighted(np.abs(final_travel), lw),
             "kl": weighted(kl, lw),
         }

@@ -99,8 +99,7 @@ class BestPhase(Extension):
             raise ExtensionError(f"BestPhase.episodes must be an integer >= 1, got {e!r}")
         if not is_int_at_least(self.seed, 0):
             raise ExtensionError(f"BestPhase.seed must be an integer >= 0, got {self.seed!r}")
-        if (isinstance(self.tasks, str) or not isinstance(self.tasks, list | tuple)
-                or any(t not in EXPRESSIVITY_TASKS for t in self.tasks)):
+        if not isinstance(self.tasks, list | tuple) or any(t not in EXPRESSIVITY_TASKS for t in self.tasks):
             raise ExtensionError(
                 f"BestPhase.tasks must be a list of {sorted(EXPRESSIVITY_TASKS)}, got {self.tasks!r}"
             )

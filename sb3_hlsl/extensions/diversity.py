@@ -58,6 +58,26 @@ def behaviour_novelty(features: np.ndarray, leave_one_out: bool = True) -> np.nd
     return novelty - novelty.min()
 
 
+def behaviour_features(
+    batch: TrajectoryBatch, candidates: np.ndarray, descriptor: EnvDescriptor
+) -> tuple[np.ndarray, int]:
+    """The novelty's features of every rollout: travel over the first ``w`` steps and speed at step ``w``.
+
+    ``w`` is the shortest rollout among ``candidates`` (the skills with weight), so that every
+    candidate is described over the same span. The speed is left out where the env declares none.
+
+    :returns: (N, F) float64 features and ``w``.
+    """
+    window = int(batch.lengths[torch.from_numpy(candidates)].min())
+    obs = batch.observations.double()  # (N, T, obs_dim)
+    position = descriptor.position_dim
+    assert position is not None, "the descriptor declares no position"
+    features = [obs[:, window - 1, position] - obs[:, 0, position]]
+    if descriptor.velocity_dim is not None:
+        features.append(obs[:, window - 1, descriptor.velocity_dim])
+    return torch.stack(features, dim=1).numpy(), window
+
+
 def effective_share(log_weights: np.ndarray) -> float:
     """The selection's effective sample size (Kish) as a share of the skills it can pick: 1 = uniform."""
     finite = np.isfinite(log_weights)
@@ -149,16 +169,9 @@ class Diversity(Extension):
         candidates = np.isfinite(log_weights)  # (N,)
         if candidates.sum() < 2:
             return log_weights
-        window = int(batch.lengths[torch.from_numpy(candidates)].min())
-        obs = batch.observations.double()  # (N, T, obs_dim)
-        position = descriptor.position_dim
-        features = [obs[:, window - 1, position] - obs[:, 0, position]]
-        if descriptor.velocity_dim is not None:
-            features.append(obs[:, window - 1, descriptor.velocity_dim])
+        features, _ = behaviour_features(batch, candidates, descriptor)
         novelty = np.zeros(len(log_weights))
-        novelty[candidates] = behaviour_novelty(
-            torch.stack(features, dim=1).numpy()[candidates], leave_one_out=self.density == "leave_one_out"
-        )
+        novelty[candidates] = behaviour_novelty(features[candidates], leave_one_out=self.density == "leave_one_out")
         out = log_weights + self.weight * novelty
         self._shares = (effective_share(log_weights), effective_share(out))
         return out
