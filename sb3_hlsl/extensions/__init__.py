@@ -27,6 +27,7 @@ from sb3_hlsl.extensions.free_bits import FreeBits
 from sb3_hlsl.extensions.legacy import REMOVED_SETTINGS, split_legacy_settings
 from sb3_hlsl.extensions.level_restart import LevelRestart
 from sb3_hlsl.extensions.recipes import CARTPOLE_MOD_RECIPE, RECOMMENDED, recipe_applies, recommended_extensions
+from sb3_hlsl.extensions.travel import Travel
 from sb3_hlsl.extensions.warm_start import WarmStart
 
 __all__ = [
@@ -43,6 +44,7 @@ __all__ = [
     "ExtensionError",
     "FreeBits",
     "LevelRestart",
+    "Travel",
     "WarmStart",
     "extension_from_dict",
     "extensions_from_config",

@@ -58,6 +58,15 @@ def behaviour_novelty(features: np.ndarray, leave_one_out: bool = True) -> np.nd
     return novelty - novelty.min()
 
 
+def common_window(batch: TrajectoryBatch, candidates: np.ndarray) -> int:
+    """The shortest rollout among ``candidates`` (the skills with weight): the span every candidate has.
+
+    Describing every candidate over the same span keeps a skill that falls (and so moves by falling)
+    from looking rare, or far-travelled, for falling.
+    """
+    return int(batch.lengths[torch.from_numpy(candidates)].min())
+
+
 def behaviour_features(
     batch: TrajectoryBatch, candidates: np.ndarray, descriptor: EnvDescriptor
 ) -> tuple[np.ndarray, int]:
@@ -68,7 +77,7 @@ def behaviour_features(
 
     :returns: (N, F) float64 features and ``w``.
     """
-    window = int(batch.lengths[torch.from_numpy(candidates)].min())
+    window = common_window(batch, candidates)
     obs = batch.observations.double()  # (N, T, obs_dim)
     position = descriptor.position_dim
     assert position is not None, "the descriptor declares no position"
@@ -87,9 +96,48 @@ def effective_share(log_weights: np.ndarray) -> float:
     return float(w.sum() ** 2 / (w**2).sum() / finite.sum())
 
 
+@dataclass
+class BehaviourSelection(Extension):
+    """Base of the selection terms that read a skill's behaviour from the env's position (not registered).
+
+    It finds the env's descriptor once per env (a one-copy probe) and gives a clear error where the
+    env declares no position; subclasses implement :meth:`Extension.selection_log_weights`.
+    """
+
+    _descriptor: EnvDescriptor | None = field(default=None, init=False, repr=False, compare=False)
+    _shares: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
+
+    def bind(self, trainer: HLSLTrainer) -> None:
+        if trainer.env_template is not None:
+            self.descriptor(trainer)
+
+    def on_env_change(self) -> None:
+        self._descriptor = None
+
+    def descriptor(self, trainer: HLSLTrainer) -> EnvDescriptor:
+        """The env's descriptor (a one-copy probe, once per env); a clear error without a position."""
+        if self._descriptor is None:
+            from sb3_hlsl.envs import env_descriptor, probe_batch_env
+
+            with probe_batch_env(trainer.env_template_or_raise()) as probe:
+                self._descriptor = env_descriptor(probe)
+        if self._descriptor.position_dim is None:
+            raise ExtensionError(
+                f"{type(self).__name__} needs an env that declares where its position lives "
+                "(hlsl_descriptor.position_dim, as CartPole-mod does); this env declares none: train without it"
+            )
+        return self._descriptor
+
+    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
+        if self._shares is not None:
+            record.log(self.name, "effective_share_before", self._shares[0])
+            record.log(self.name, "effective_share_after", self._shares[1])
+            self._shares = None
+
+
 @register_extension
 @dataclass
-class Diversity(Extension):
+class Diversity(BehaviourSelection):
     """Add ``weight * novelty`` to the skill selection's log weights at levels ``bottom_level`` and up.
 
     The paper's selection gives the next data to skills that are long-lived and informative (KL),
@@ -126,8 +174,6 @@ class Diversity(Extension):
     weight: float = 0.3
     bottom_level: int = 2
     density: str = "leave_one_out"
-    _descriptor: EnvDescriptor | None = field(default=None, init=False, repr=False, compare=False)
-    _shares: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         w = self.weight
@@ -138,27 +184,6 @@ class Diversity(Extension):
             raise ExtensionError(f"Diversity.bottom_level must be a level >= 2, got {self.bottom_level!r}")
         if self.density not in ("leave_one_out", "self"):
             raise ExtensionError(f"Diversity.density must be 'leave_one_out' or 'self', got {self.density!r}")
-
-    def bind(self, trainer: HLSLTrainer) -> None:
-        if trainer.env_template is not None:
-            self.descriptor(trainer)
-
-    def on_env_change(self) -> None:
-        self._descriptor = None
-
-    def descriptor(self, trainer: HLSLTrainer) -> EnvDescriptor:
-        """The env's descriptor (a one-copy probe, once per env); a clear error without a position."""
-        if self._descriptor is None:
-            from sb3_hlsl.envs import env_descriptor, probe_batch_env
-
-            with probe_batch_env(trainer.env_template_or_raise()) as probe:
-                self._descriptor = env_descriptor(probe)
-        if self._descriptor.position_dim is None:
-            raise ExtensionError(
-                "Diversity needs an env that declares where its position lives (hlsl_descriptor.position_dim, "
-                "as CartPole-mod does); this env declares none: train without it"
-            )
-        return self._descriptor
 
     def selection_log_weights(
         self, trainer: HLSLTrainer, level: int, batch: TrajectoryBatch, log_weights: np.ndarray
@@ -175,9 +200,3 @@ class Diversity(Extension):
         out = log_weights + self.weight * novelty
         self._shares = (effective_share(log_weights), effective_share(out))
         return out
-
-    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
-        if self._shares is not None:
-            record.log(self.name, "effective_share_before", self._shares[0])
-            record.log(self.name, "effective_share_after", self._shares[1])
-            self._shares = None

@@ -1,0 +1,107 @@
+"""A selection term that favours skills which travel, at levels >= 2 (not in the paper)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from sb3_hlsl.extensions.base import ExtensionError, is_int_at_least, register_extension
+from sb3_hlsl.extensions.diversity import BehaviourSelection, common_window, effective_share
+
+if TYPE_CHECKING:
+    from sb3_hlsl.sampling.data import TrajectoryBatch
+    from sb3_hlsl.training.records import IterationRecord
+    from sb3_hlsl.training.schedule import Phase
+    from sb3_hlsl.training.trainer import HLSLTrainer
+
+
+def average_ranks(values: np.ndarray) -> np.ndarray:
+    """Ranks 0..N-1 of ``values`` (ascending), ties sharing their mean rank: a selection that no scale moves."""
+    values = np.asarray(values, dtype=np.float64)
+    order = np.argsort(values, kind="stable")
+    ranks = np.empty(len(values))
+    ranks[order] = np.arange(len(values), dtype=np.float64)
+    _, inverse = np.unique(values, return_inverse=True)
+    sums = np.bincount(inverse, weights=ranks)
+    counts = np.bincount(inverse)
+    return (sums / counts)[inverse]
+
+
+def weighted_mean(values: np.ndarray, log_weights: np.ndarray) -> float:
+    """The mean of ``values`` under the selection's weights ``exp(log_weights)`` (``-inf``: left out)."""
+    keep = np.isfinite(log_weights)
+    w = np.exp(log_weights[keep] - log_weights[keep].max())
+    return float((w * values[keep]).sum() / w.sum())
+
+
+@register_extension
+@dataclass
+class Travel(BehaviourSelection):
+    """Add ``weight * rank(travel) / (n - 1)`` to the selection's log weights of levels ``bottom_level`` and up.
+
+    The paper's selection rewards staying alive (the length weights, the tail weight) and being
+    informative (the KL), and nothing in it rewards moving: on Hopper-v5 every level of every seed
+    ends standing in place, covering the 2 x-cells random actions cover (issue 22's coverage
+    target is 3x). METRA and LSD reach coverage by rewarding, in effect, distance in the torso's
+    x-y; this term is the selection's analogue. A candidate's travel is the straight-line distance its
+    body covers over the first ``w`` steps in the env's coverage dimensions (torso x, or x-y;
+    CartPole's cart x), ``w`` the shortest candidate rollout (:func:`common_window`), so that falling
+    forward does not count as travel and a long life is not counted twice.
+
+    The term is a rank, not a distance: it is bounded (the farthest candidate weighs ``e**weight``
+    times the stillest, all else equal) and means the same on every env, whatever its units, so it
+    never hands a whole selection to one outlier (what the unbounded diversity novelty did on
+    Hopper). It keeps pressing as long as the candidates differ at all, which is what a hierarchy
+    bootstrapping its own data needs: each phase's selection moves a little further, and the next
+    phase's grid starts from there. Off by default.
+
+    Logs per selection it applies to: ``effective_share_before`` / ``_after`` (as
+    :class:`~sb3_hlsl.extensions.diversity.Diversity`) and ``travel_before`` / ``_after``, the mean
+    travel under the selection's weights without and with the term (the term can only raise it).
+
+    :param weight: the log weight of the farthest candidate over the stillest (> 0); 3.0: 20x.
+    :param bottom_level: the lowest level it applies to (>= 2); ``3``: the top level alone.
+    """
+
+    name = "travel"
+
+    weight: float = 3.0
+    bottom_level: int = 2
+    _travel: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        w = self.weight
+        if isinstance(w, bool) or not isinstance(w, int | float) or not w > 0:
+            raise ExtensionError(f"Travel.weight must be > 0, got {w!r}")
+        self.weight = float(w)
+        if not is_int_at_least(self.bottom_level, 2):
+            raise ExtensionError(f"Travel.bottom_level must be a level >= 2, got {self.bottom_level!r}")
+
+    def selection_log_weights(
+        self, trainer: HLSLTrainer, level: int, batch: TrajectoryBatch, log_weights: np.ndarray
+    ) -> np.ndarray:
+        if level < self.bottom_level:
+            return log_weights
+        dims = list(self.descriptor(trainer).behaviour_dims)
+        candidates = np.isfinite(log_weights)  # (N,)
+        if candidates.sum() < 2:
+            return log_weights
+        window = common_window(batch, candidates)
+        body = batch.observations[:, :, dims].double()  # (N, T, D): D = 1 (x) or 2 (x-y)
+        travel = torch.linalg.vector_norm(body[:, window - 1] - body[:, 0], dim=-1).numpy()  # (N,)
+        rank = np.zeros(len(log_weights))
+        rank[candidates] = average_ranks(travel[candidates]) / (candidates.sum() - 1)
+        out = log_weights + self.weight * rank
+        self._shares = (effective_share(log_weights), effective_share(out))
+        self._travel = (weighted_mean(travel, log_weights), weighted_mean(travel, out))
+        return out
+
+    def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
+        super().on_iteration_end(trainer, phase, record)
+        if self._travel is not None:
+            record.log(self.name, "travel_before", self._travel[0])
+            record.log(self.name, "travel_after", self._travel[1])
+            self._travel = None

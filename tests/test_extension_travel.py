@@ -1,0 +1,68 @@
+"""Travel: the selection of levels >= bottom_level also favours skills whose body moves farther."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
+from test_extension_diversity import _batch
+
+from sb3_hlsl.extensions import ExtensionError, Travel
+from sb3_hlsl.extensions.diversity import effective_share
+from sb3_hlsl.extensions.travel import average_ranks
+
+
+def test_average_ranks_share_ties_and_ignore_scale() -> None:
+    assert average_ranks(np.array([3.0, 1.0, 2.0])).tolist() == [2.0, 0.0, 1.0]
+    assert average_ranks(np.array([0.0, 5.0, 0.0, 5.0])).tolist() == [0.5, 2.5, 0.5, 2.5]
+    x = np.random.default_rng(0).normal(size=50)
+    assert np.array_equal(average_ranks(x), average_ranks(1000.0 * x + 7.0))
+
+
+def test_the_farthest_skill_either_way_gets_the_most_weight_and_the_term_is_bounded() -> None:
+    model = tiny_model(extensions=[Travel(2.0)])
+    extension = model.trainer.extensions[0]
+    # travel over the shortest candidate's 10 steps; the last skill fell (no weight) after moving far
+    batch = _batch([0.1, -2.0, 0.5, 1.0, 0.0, 30.0], [20, 20, 20, 20, 10, 4])
+    log_weights = np.array([0.0, 0.0, 0.0, 0.0, 0.0, -np.inf])
+    out = extension.selection_log_weights(model.trainer, 2, batch, log_weights)
+    assert out[5] == -np.inf
+    assert int(np.argmax(out)) == 1  # 2 m to the left is the farthest
+    assert out[4] == pytest.approx(0.0) and out[1] == pytest.approx(2.0)  # stillest +0, farthest +weight
+    assert np.all(np.diff(out[[4, 0, 2, 3, 1]]) > 0)  # ordered by |travel|
+    assert extension.selection_log_weights(model.trainer, 1, batch, log_weights) is log_weights
+    # an outlier a thousand times farther weighs no more than the farthest of an ordinary batch
+    far = extension.selection_log_weights(model.trainer, 2, _batch([0.1, 0.2, 0.3, 1e3], [10] * 4), np.zeros(4))
+    assert far.max() == pytest.approx(2.0) and effective_share(far) > 0.5
+    top_only = tiny_model(extensions=[Travel(2.0, bottom_level=3)]).trainer
+    assert top_only.extensions[0].selection_log_weights(top_only, 2, batch, log_weights) is log_weights
+
+
+def test_travel_changes_the_upper_levels_only_and_logs_what_the_selection_keeps() -> None:
+    runs = {}
+    for extensions in ([], [Travel(3.0)]):
+        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=extensions).learn()
+        runs[bool(extensions)] = policy_weights(model)
+    level1 = [k for k in runs[False] if ".levels.0." in k]
+    upper = [k for k in runs[False] if ".levels.1." in k]
+    assert all(torch.equal(runs[False][k], runs[True][k]) for k in level1)
+    assert any(not torch.equal(runs[False][k], runs[True][k]) for k in upper)
+
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[Travel(3.0)])
+    records = [model.trainer.run_iteration() for _ in range(5)]
+    assert all(r.extension_scalars == {} for r in records[:3])
+    for r in records[3:]:
+        scalars = r.extension_scalars
+        assert 0.0 < scalars["travel/effective_share_after"] <= 1.0
+        # tilting the weights towards travel can only raise the selection's mean travel
+        assert scalars["travel/travel_after"] >= scalars["travel/travel_before"] - 1e-12 >= 0.0
+
+
+def test_travel_rejects_bad_fields_and_envs_without_a_position() -> None:
+    with pytest.raises(ExtensionError, match=r"Travel.weight must be > 0"):
+        Travel(-1.0)
+    with pytest.raises(ExtensionError, match=r"Travel.bottom_level must be a level >= 2"):
+        Travel(3.0, bottom_level=1)
+    with pytest.raises(ExtensionError, match="Travel needs an env that declares where its position lives"):
+        tiny_model("CartPole-v1", extensions=[Travel(3.0)])
