@@ -51,6 +51,7 @@ class PhaseTimer(BaseCallback):
 
     def _reset(self, env_steps: int, gradient_steps: int) -> None:
         self.sample = self.train = 0.0
+        self.extension_scalars: list[dict[str, float]] = []  # one dict per iteration of the phase
         self.env_steps_at_start, self.gradient_steps_at_start = env_steps, gradient_steps
         self.start, self.cpu_start = time.perf_counter(), time.process_time()
 
@@ -58,6 +59,8 @@ class PhaseTimer(BaseCallback):
         record: IterationRecord = self.locals["record"]
         self.sample += record.sampling_seconds
         self.train += record.training_seconds
+        if record.extension_scalars:
+            self.extension_scalars.append(dict(record.extension_scalars))
         if record.phase_done:
             phase = record.phase
             row = {
@@ -70,6 +73,8 @@ class PhaseTimer(BaseCallback):
                 "gradient_steps": record.gradient_steps - self.gradient_steps_at_start,
                 # the trained level's grid metrics from reset, as the trainer measured them (no extra cost)
                 "level_metrics": record.metrics.to_dict(),
+                # what the extensions logged, per iteration that logged anything (TensorBoard's extensions/*)
+                "extension_scalars": self.extension_scalars,
             }
             self.rows.append(row)
             print(
