@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -28,6 +29,20 @@ def average_ranks(values: np.ndarray) -> np.ndarray:
     sums = np.bincount(inverse, weights=ranks)
     counts = np.bincount(inverse)
     return (sums / counts)[inverse]
+
+
+def travel_distance(batch: TrajectoryBatch, candidates: np.ndarray, dims: Sequence[int]) -> np.ndarray:
+    """(N,) straight-line distance the body moves in ``dims`` over the candidates' common window."""
+    window = common_window(batch, candidates)
+    body = batch.observations[:, :, list(dims)].double()  # (N, T, D): D = 1 (x) or 2 (x-y)
+    return torch.linalg.vector_norm(body[:, window - 1] - body[:, 0], dim=-1).numpy()
+
+
+def travel_rank(travel: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """(N,) the candidates' rank of ``travel`` scaled to [0, 1] (0: the stillest); 0 for the others."""
+    rank = np.zeros(len(travel))
+    rank[candidates] = average_ranks(travel[candidates]) / (candidates.sum() - 1)
+    return rank
 
 
 def weighted_mean(values: np.ndarray, log_weights: np.ndarray) -> float:
@@ -85,16 +100,12 @@ class Travel(BehaviourSelection):
     ) -> np.ndarray:
         if level < self.bottom_level:
             return log_weights
-        dims = list(self.descriptor(trainer).behaviour_dims)
+        dims = self.descriptor(trainer).behaviour_dims
         candidates = np.isfinite(log_weights)  # (N,)
         if candidates.sum() < 2:
             return log_weights
-        window = common_window(batch, candidates)
-        body = batch.observations[:, :, dims].double()  # (N, T, D): D = 1 (x) or 2 (x-y)
-        travel = torch.linalg.vector_norm(body[:, window - 1] - body[:, 0], dim=-1).numpy()  # (N,)
-        rank = np.zeros(len(log_weights))
-        rank[candidates] = average_ranks(travel[candidates]) / (candidates.sum() - 1)
-        out = log_weights + self.weight * rank
+        travel = travel_distance(batch, candidates, dims)  # (N,)
+        out = log_weights + self.weight * travel_rank(travel, candidates)
         self._shares = (effective_share(log_weights), effective_share(out))
         self._travel = (weighted_mean(travel, log_weights), weighted_mean(travel, out))
         return out
