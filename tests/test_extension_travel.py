@@ -37,6 +37,9 @@ def test_the_farthest_skill_either_way_gets_the_most_weight_and_the_term_is_boun
     assert far.max() == pytest.approx(2.0) and effective_share(far) > 0.5
     top_only = tiny_model(extensions=[Travel(2.0, bottom_level=3)]).trainer
     assert top_only.extensions[0].selection_log_weights(top_only, 2, batch, log_weights) is log_weights
+    level2_only = tiny_model(extensions=[Travel(2.0, top_level=2)]).trainer
+    assert level2_only.extensions[0].selection_log_weights(level2_only, 3, batch, log_weights) is log_weights
+    assert level2_only.extensions[0].selection_log_weights(level2_only, 2, batch, log_weights)[1] == pytest.approx(2.0)
 
 
 def test_travel_changes_the_upper_levels_only_and_logs_what_the_selection_keeps() -> None:
@@ -64,5 +67,9 @@ def test_travel_rejects_bad_fields_and_envs_without_a_position() -> None:
         Travel(-1.0)
     with pytest.raises(ExtensionError, match=r"Travel.bottom_level must be a level >= 2"):
         Travel(3.0, bottom_level=1)
+    with pytest.raises(ExtensionError, match=r"Travel.top_level must be None or a level >= 2"):
+        Travel(3.0, top_level=1)
+    with pytest.raises(ExtensionError, match=r"Travel applies to no level: bottom_level=3 is above top_level=2"):
+        Travel(3.0, bottom_level=3, top_level=2)
     with pytest.raises(ExtensionError, match="Travel needs an env that declares where its position lives"):
         tiny_model("CartPole-v1", extensions=[Travel(3.0)])

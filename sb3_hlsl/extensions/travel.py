@@ -55,7 +55,7 @@ def weighted_mean(values: np.ndarray, log_weights: np.ndarray) -> float:
 @register_extension
 @dataclass
 class Travel(BehaviourSelection):
-    """Add ``weight * rank(travel) / (n - 1)`` to the selection's log weights of levels ``bottom_level`` and up.
+    """Add ``weight * rank(travel) / (n - 1)`` to the selection log weights of levels ``bottom_level``..``top_level``.
 
     The paper's selection rewards staying alive (the length weights, the tail weight) and being
     informative (the KL), and nothing in it rewards moving: on Hopper-v5 every level of every seed
@@ -79,12 +79,15 @@ class Travel(BehaviourSelection):
 
     :param weight: the log weight of the farthest candidate over the stillest (> 0); 3.0: 20x.
     :param bottom_level: the lowest level it applies to (>= 2); ``3``: the top level alone.
+    :param top_level: the highest level it applies to (None: every level from ``bottom_level`` up);
+        ``2``: level 2 alone, so that level 3 chains travelling skills under the paper's selection.
     """
 
     name = "travel"
 
     weight: float = 3.0
     bottom_level: int = 2
+    top_level: int | None = None
     _travel: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -92,13 +95,21 @@ class Travel(BehaviourSelection):
         if isinstance(w, bool) or not isinstance(w, int | float) or not w > 0:
             raise ExtensionError(f"Travel.weight must be > 0, got {w!r}")
         self.weight = float(w)
-        if not is_int_at_least(self.bottom_level, 2):
-            raise ExtensionError(f"Travel.bottom_level must be a level >= 2, got {self.bottom_level!r}")
+        bottom, top = self.bottom_level, self.top_level
+        if not is_int_at_least(bottom, 2):
+            raise ExtensionError(f"Travel.bottom_level must be a level >= 2, got {bottom!r}")
+        if top is not None and not is_int_at_least(top, 2):
+            raise ExtensionError(f"Travel.top_level must be None or a level >= 2, got {top!r}")
+        if top is not None and bottom > top:
+            raise ExtensionError(
+                f"Travel applies to no level: bottom_level={bottom} is above top_level={top}; "
+                "set bottom_level <= top_level"
+            )
 
     def selection_log_weights(
         self, trainer: HLSLTrainer, level: int, batch: TrajectoryBatch, log_weights: np.ndarray
     ) -> np.ndarray:
-        if level < self.bottom_level:
+        if level < self.bottom_level or (self.top_level is not None and level > self.top_level):
             return log_weights
         dims = self.descriptor(trainer).behaviour_dims
         candidates = np.isfinite(log_weights)  # (N,)
