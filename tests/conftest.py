@@ -54,6 +54,19 @@ def policy_weights(model) -> dict[str, torch.Tensor]:
     return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
 
 
+def assert_trains_level_2_only(extension) -> None:
+    """A tiny two-level run with ``extension`` ends with level 1's weights bit-identical and level 2's changed."""
+    runs = {}
+    for extensions in ([], [extension]):
+        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=extensions).learn()
+        runs[bool(extensions)] = policy_weights(model)
+    level1 = [k for k in runs[False] if ".levels.0." in k]
+    level2 = [k for k in runs[False] if ".levels.1." in k]
+    assert level1 and level2
+    assert all(torch.equal(runs[False][k], runs[True][k]) for k in level1)
+    assert any(not torch.equal(runs[False][k], runs[True][k]) for k in level2)
+
+
 def assert_same_weights(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
     assert a.keys() == b.keys()
     different = [k for k in a if not torch.equal(a[k], b[k])]

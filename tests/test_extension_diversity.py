@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
+from conftest import MULTI_ITERATION_SCHEDULE, assert_trains_level_2_only, tiny_model
 
 from sb3_hlsl.extensions import Diversity, ExtensionError
 from sb3_hlsl.extensions.diversity import behaviour_novelty, effective_share
@@ -82,14 +82,7 @@ def test_the_rare_direction_gets_more_weight_and_dropped_skills_stay_dropped() -
 
 
 def test_diversity_changes_the_upper_levels_only_and_logs_how_it_flattens_the_selection() -> None:
-    runs = {}
-    for extensions in ([], [Diversity(1.0)]):
-        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=extensions).learn()
-        runs[bool(extensions)] = policy_weights(model)
-    level1 = [k for k in runs[False] if ".levels.0." in k]
-    upper = [k for k in runs[False] if ".levels.1." in k]
-    assert all(torch.equal(runs[False][k], runs[True][k]) for k in level1)
-    assert any(not torch.equal(runs[False][k], runs[True][k]) for k in upper)
+    assert_trains_level_2_only(Diversity(1.0))
 
     model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[Diversity(1.0)])
     records = [model.trainer.run_iteration() for _ in range(5)]

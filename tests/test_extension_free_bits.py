@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
+from conftest import MULTI_ITERATION_SCHEDULE, assert_trains_level_2_only, policy_weights, tiny_model
 
 from sb3_hlsl.extensions import ExtensionError, FreeBits
 from sb3_hlsl.training.loss import LossShaping
@@ -32,15 +32,7 @@ def test_free_bits_floor_the_kl_of_the_chosen_levels(top, bottom, floors):
 
 
 def test_free_bits_change_level_2_training_only():
-    runs = {}
-    for extensions in ([], [FreeBits(1.0)]):
-        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=extensions).learn()
-        runs[bool(extensions)] = policy_weights(model)
-    level1 = [k for k in runs[False] if ".levels.0." in k]
-    level2 = [k for k in runs[False] if ".levels.1." in k]
-    assert level1 and level2
-    assert all(torch.equal(runs[False][k], runs[True][k]) for k in level1)  # level 1 keeps the reference loss
-    assert any(not torch.equal(runs[False][k], runs[True][k]) for k in level2)
+    assert_trains_level_2_only(FreeBits(1.0))  # level 1 keeps the reference loss
 
 
 def test_free_bits_reject_bad_fields():

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
-from conftest import MULTI_ITERATION_SCHEDULE, policy_weights, tiny_model
+from conftest import MULTI_ITERATION_SCHEDULE, assert_trains_level_2_only, tiny_model
 from test_extension_diversity import _batch
 
 from sb3_hlsl.extensions import ExtensionError, Travel
@@ -43,14 +42,7 @@ def test_the_farthest_skill_either_way_gets_the_most_weight_and_the_term_is_boun
 
 
 def test_travel_changes_the_upper_levels_only_and_logs_what_the_selection_keeps() -> None:
-    runs = {}
-    for extensions in ([], [Travel(3.0)]):
-        model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=extensions).learn()
-        runs[bool(extensions)] = policy_weights(model)
-    level1 = [k for k in runs[False] if ".levels.0." in k]
-    upper = [k for k in runs[False] if ".levels.1." in k]
-    assert all(torch.equal(runs[False][k], runs[True][k]) for k in level1)
-    assert any(not torch.equal(runs[False][k], runs[True][k]) for k in upper)
+    assert_trains_level_2_only(Travel(3.0))
 
     model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[Travel(3.0)])
     records = [model.trainer.run_iteration() for _ in range(5)]

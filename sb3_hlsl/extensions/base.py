@@ -46,6 +46,7 @@ __all__ = [
     "EXTENSIONS",
     "Extension",
     "ExtensionError",
+    "check_level_range",
     "extension_from_dict",
     "extensions_from_config",
     "extensions_to_config",
@@ -63,6 +64,19 @@ def is_int_at_least(value: Any, minimum: int) -> bool:
 
 class ExtensionError(ValueError):
     """An extension that cannot be built or combined as asked; the message names the fix."""
+
+
+def check_level_range(owner: str, bottom_level: Any, top_level: Any) -> None:
+    """The check of an extension's ``bottom_level`` .. ``top_level`` fields (levels >= 2; None: no top)."""
+    if top_level is not None and not is_int_at_least(top_level, 2):
+        raise ExtensionError(f"{owner}.top_level must be None or a level >= 2, got {top_level!r}")
+    if not is_int_at_least(bottom_level, 2):
+        raise ExtensionError(f"{owner}.bottom_level must be a level >= 2, got {bottom_level!r}")
+    if top_level is not None and bottom_level > top_level:
+        raise ExtensionError(
+            f"{owner} applies to no level: bottom_level={bottom_level} is above top_level={top_level}; "
+            "set bottom_level <= top_level"
+        )
 
 
 class Extension:

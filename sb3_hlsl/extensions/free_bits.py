@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sb3_hlsl.extensions.base import Extension, ExtensionError, is_int_at_least, register_extension
+from sb3_hlsl.extensions.base import Extension, ExtensionError, check_level_range, register_extension
 from sb3_hlsl.training.loss import LossShaping
 
 if TYPE_CHECKING:
@@ -47,17 +47,7 @@ class FreeBits(Extension):
         if isinstance(self.nats, bool) or not isinstance(self.nats, int | float) or not self.nats > 0:
             raise ExtensionError(f"FreeBits.nats must be > 0 (nats per latent dimension), got {self.nats!r}")
         self.nats = float(self.nats)
-        top = self.top_level
-        if top is not None and not is_int_at_least(top, 2):
-            raise ExtensionError(f"FreeBits.top_level must be None or a level >= 2, got {top!r}")
-        bottom = self.bottom_level
-        if not is_int_at_least(bottom, 2):
-            raise ExtensionError(f"FreeBits.bottom_level must be a level >= 2, got {bottom!r}")
-        if top is not None and bottom > top:
-            raise ExtensionError(
-                f"FreeBits applies to no level: bottom_level={bottom} is above top_level={top}; "
-                "set bottom_level <= top_level"
-            )
+        check_level_range("FreeBits", self.bottom_level, self.top_level)
 
     def loss_shaping(self, level: int, shaping: LossShaping) -> LossShaping:
         if level < self.bottom_level or (self.top_level is not None and level > self.top_level):

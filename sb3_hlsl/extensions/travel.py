@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from sb3_hlsl.extensions.base import ExtensionError, is_int_at_least, register_extension
+from sb3_hlsl.extensions.base import ExtensionError, check_level_range, register_extension
 from sb3_hlsl.extensions.diversity import BehaviourSelection, common_window, effective_share
 
 if TYPE_CHECKING:
@@ -69,9 +69,9 @@ class Travel(BehaviourSelection):
     The term is a rank, not a distance: it is bounded (the farthest candidate weighs ``e**weight``
     times the stillest, all else equal) and means the same on every env, whatever its units, so it
     never hands a whole selection to one outlier (what the unbounded diversity novelty did on
-    Hopper). It keeps pressing as long as the candidates differ at all, which is what a hierarchy
-    bootstrapping its own data needs: each phase's selection moves a little further, and the next
-    phase's grid starts from there. Off by default.
+    Hopper). It keeps pressing as long as the candidates differ at all (also on noise, where a
+    level's skills all do the same). Measured on Hopper-v5 seeds 0-2 (docs/envs.md): level 2 learns
+    to travel on two seeds, and level 3 then stands on none; off by default.
 
     Logs per selection it applies to: ``effective_share_before`` / ``_after`` (as
     :class:`~sb3_hlsl.extensions.diversity.Diversity`) and ``travel_before`` / ``_after``, the mean
@@ -95,16 +95,7 @@ class Travel(BehaviourSelection):
         if isinstance(w, bool) or not isinstance(w, int | float) or not w > 0:
             raise ExtensionError(f"Travel.weight must be > 0, got {w!r}")
         self.weight = float(w)
-        bottom, top = self.bottom_level, self.top_level
-        if not is_int_at_least(bottom, 2):
-            raise ExtensionError(f"Travel.bottom_level must be a level >= 2, got {bottom!r}")
-        if top is not None and not is_int_at_least(top, 2):
-            raise ExtensionError(f"Travel.top_level must be None or a level >= 2, got {top!r}")
-        if top is not None and bottom > top:
-            raise ExtensionError(
-                f"Travel applies to no level: bottom_level={bottom} is above top_level={top}; "
-                "set bottom_level <= top_level"
-            )
+        check_level_range("Travel", self.bottom_level, self.top_level)
 
     def selection_log_weights(
         self, trainer: HLSLTrainer, level: int, batch: TrajectoryBatch, log_weights: np.ndarray
