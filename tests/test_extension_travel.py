@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from conftest import MULTI_ITERATION_SCHEDULE, assert_trains_level_2_only, tiny_model
 from test_extension_diversity import _batch
 
@@ -65,3 +66,24 @@ def test_travel_rejects_bad_fields_and_envs_without_a_position() -> None:
         Travel(3.0, bottom_level=3, top_level=2)
     with pytest.raises(ExtensionError, match="Travel needs an env that declares where its position lives"):
         tiny_model("CartPole-v1", extensions=[Travel(3.0)])
+
+
+def test_survivors_only_counts_travel_over_the_whole_horizon_and_a_fall_as_no_travel() -> None:
+    model = tiny_model(extensions=[Travel(2.0, survivors_only=True)])
+    extension = model.trainer.extensions[0]
+    # skill 3 fell at step 10 after moving far; skill 4 moved least of the survivors
+    batch = _batch([0.5, -2.0, 1.0, 30.0, 0.1], [20, 20, 20, 10, 20])
+    out = extension.selection_log_weights(model.trainer, 2, batch, np.zeros(5))
+    assert out[3] == pytest.approx(0.0)  # the faller ranks last, whatever it covered before falling
+    assert np.all(out[[0, 1, 2, 4]] > out[3])  # every survivor above every faller
+    assert np.all(np.diff(out[[4, 0, 2, 1]]) > 0)  # survivors ordered by |travel| over all 20 steps
+    assert out[1] == pytest.approx(2.0)
+    # the default span (the shortest candidate's 10 steps) ranks the faller first instead
+    common = tiny_model(extensions=[Travel(2.0)]).trainer
+    assert int(np.argmax(common.extensions[0].selection_log_weights(common, 2, batch, np.zeros(5)))) == 3
+    # no candidate lasts the horizon: every travel ties at 0 and the weights do not move
+    fallen = _batch([0.5, -2.0, 1.0], [10, 12, 19])
+    fallen.observations = torch.nn.functional.pad(fallen.observations, (0, 0, 0, 1))
+    assert np.allclose(extension.selection_log_weights(model.trainer, 2, fallen, np.zeros(3)), 1.0)
+    with pytest.raises(ExtensionError, match=r"Travel.survivors_only must be True or False"):
+        Travel(3.0, survivors_only="yes")  # type: ignore[arg-type]

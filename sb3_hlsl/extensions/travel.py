@@ -38,6 +38,20 @@ def travel_distance(batch: TrajectoryBatch, candidates: np.ndarray, dims: Sequen
     return torch.linalg.vector_norm(body[:, window - 1] - body[:, 0], dim=-1).numpy()
 
 
+def survivor_travel(batch: TrajectoryBatch, candidates: np.ndarray, dims: Sequence[int]) -> np.ndarray:
+    """(N,) the distance moved over the whole horizon by the rollouts that last it; 0 for those that end early.
+
+    A skill that falls before the horizon is counted as not moving at all, so that only travel a
+    level above could chain (a skill still up at its end) is rewarded, and every survivor ranks
+    above every faller.
+    """
+    del candidates  # every rollout is measured on its own full span
+    body = batch.observations[:, :, list(dims)].double()  # (N, T, D)
+    horizon = batch.horizon
+    whole = torch.linalg.vector_norm(body[:, horizon - 1] - body[:, 0], dim=-1)
+    return torch.where(batch.lengths == horizon, whole, torch.zeros_like(whole)).numpy()
+
+
 def travel_rank(travel: np.ndarray, candidates: np.ndarray) -> np.ndarray:
     """(N,) the candidates' rank of ``travel`` scaled to [0, 1] (0: the stillest); 0 for the others."""
     rank = np.zeros(len(travel))
@@ -81,6 +95,10 @@ class Travel(BehaviourSelection):
     :param bottom_level: the lowest level it applies to (>= 2); ``3``: the top level alone.
     :param top_level: the highest level it applies to (None: every level from ``bottom_level`` up);
         ``2``: level 2 alone, so that level 3 chains travelling skills under the paper's selection.
+    :param survivors_only: count travel only in rollouts that last the level's whole horizon, over
+        that horizon (:func:`survivor_travel`); a rollout that ends early counts as not moving. So
+        the term also ranks every survivor above every faller, where the default span (the
+        shortest candidate's) ignores what happens after the first fall.
     """
 
     name = "travel"
@@ -88,6 +106,7 @@ class Travel(BehaviourSelection):
     weight: float = 3.0
     bottom_level: int = 2
     top_level: int | None = None
+    survivors_only: bool = False
     _travel: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -96,6 +115,8 @@ class Travel(BehaviourSelection):
             raise ExtensionError(f"Travel.weight must be > 0, got {w!r}")
         self.weight = float(w)
         check_level_range("Travel", self.bottom_level, self.top_level)
+        if not isinstance(self.survivors_only, bool):
+            raise ExtensionError(f"Travel.survivors_only must be True or False, got {self.survivors_only!r}")
 
     def selection_log_weights(
         self, trainer: HLSLTrainer, level: int, batch: TrajectoryBatch, log_weights: np.ndarray
@@ -106,7 +127,8 @@ class Travel(BehaviourSelection):
         candidates = np.isfinite(log_weights)  # (N,)
         if candidates.sum() < 2:
             return log_weights
-        travel = travel_distance(batch, candidates, dims)  # (N,)
+        measure = survivor_travel if self.survivors_only else travel_distance
+        travel = measure(batch, candidates, dims)  # (N,)
         out = log_weights + self.weight * travel_rank(travel, candidates)
         self._shares = (effective_share(log_weights), effective_share(out))
         self._travel = (weighted_mean(travel, log_weights), weighted_mean(travel, out))
