@@ -81,7 +81,8 @@ def test_survivors_only_counts_travel_over_the_whole_horizon_and_a_fall_as_no_tr
     # the default span (the shortest candidate's 10 steps) ranks the faller first instead
     common = tiny_model(extensions=[Travel(2.0)]).trainer
     assert int(np.argmax(common.extensions[0].selection_log_weights(common, 2, batch, np.zeros(5)))) == 3
-    # no candidate lasts the horizon: every travel ties at 0 and the weights do not move
+    # no candidate lasts the horizon: every travel ties at 0, so every weight moves by the same
+    # constant and the selection (normalised weights) is unchanged
     fallen = _batch([0.5, -2.0, 1.0], [10, 12, 19])
     fallen.observations = torch.nn.functional.pad(fallen.observations, (0, 0, 0, 1))
     assert np.allclose(extension.selection_log_weights(model.trainer, 2, fallen, np.zeros(3)), 1.0)

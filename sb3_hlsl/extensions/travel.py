@@ -31,25 +31,22 @@ def average_ranks(values: np.ndarray) -> np.ndarray:
     return (sums / counts)[inverse]
 
 
-def travel_distance(batch: TrajectoryBatch, candidates: np.ndarray, dims: Sequence[int]) -> np.ndarray:
-    """(N,) straight-line distance the body moves in ``dims`` over the candidates' common window."""
-    window = common_window(batch, candidates)
-    body = batch.observations[:, :, list(dims)].double()  # (N, T, D): D = 1 (x) or 2 (x-y)
-    return torch.linalg.vector_norm(body[:, window - 1] - body[:, 0], dim=-1).numpy()
+def travel_distance(
+    batch: TrajectoryBatch, candidates: np.ndarray, dims: Sequence[int], survivors_only: bool = False
+) -> np.ndarray:
+    """(N,) straight-line distance the body moves in ``dims`` over a window of the rollouts.
 
-
-def survivor_travel(batch: TrajectoryBatch, candidates: np.ndarray, dims: Sequence[int]) -> np.ndarray:
-    """(N,) the distance moved over the whole horizon by the rollouts that last it; 0 for those that end early.
-
-    A skill that falls before the horizon is counted as not moving at all, so that only travel a
+    The window is the candidates' common one (:func:`common_window`) or, with ``survivors_only``,
+    the level's whole horizon, and a rollout that ends before it counts as not moving: only travel a
     level above could chain (a skill still up at its end) is rewarded, and every survivor ranks
     above every faller.
     """
-    del candidates  # every rollout is measured on its own full span
-    body = batch.observations[:, :, list(dims)].double()  # (N, T, D)
-    horizon = batch.horizon
-    whole = torch.linalg.vector_norm(body[:, horizon - 1] - body[:, 0], dim=-1)
-    return torch.where(batch.lengths == horizon, whole, torch.zeros_like(whole)).numpy()
+    window = batch.horizon if survivors_only else common_window(batch, candidates)
+    body = batch.observations[:, :, list(dims)].double()  # (N, T, D): D = 1 (x) or 2 (x-y)
+    travel = torch.linalg.vector_norm(body[:, window - 1] - body[:, 0], dim=-1)  # (N,)
+    if survivors_only:
+        travel = torch.where(batch.lengths == window, travel, torch.zeros_like(travel))
+    return travel.numpy()
 
 
 def travel_rank(travel: np.ndarray, candidates: np.ndarray) -> np.ndarray:
@@ -98,7 +95,7 @@ class Travel(BehaviourSelection):
     :param top_level: the highest level it applies to (None: every level from ``bottom_level`` up);
         ``2``: level 2 alone, so that level 3 chains travelling skills under the paper's selection.
     :param survivors_only: count travel only in rollouts that last the level's whole horizon, over
-        that horizon (:func:`survivor_travel`); a rollout that ends early counts as not moving. So
+        that horizon (:func:`travel_distance`); a rollout that ends early counts as not moving. So
         the term also ranks every survivor above every faller, where the default span (the
         shortest candidate's) ignores what happens after the first fall.
     """
@@ -129,8 +126,7 @@ class Travel(BehaviourSelection):
         candidates = np.isfinite(log_weights)  # (N,)
         if candidates.sum() < 2:
             return log_weights
-        measure = survivor_travel if self.survivors_only else travel_distance
-        travel = measure(batch, candidates, dims)  # (N,)
+        travel = travel_distance(batch, candidates, dims, self.survivors_only)  # (N,)
         out = log_weights + self.weight * travel_rank(travel, candidates)
         self._shares = (effective_share(log_weights), effective_share(out))
         self._travel = (weighted_mean(travel, log_weights), weighted_mean(travel, out))
