@@ -10,7 +10,7 @@ from test_extension_diversity import _batch
 
 from sb3_hlsl.extensions import ExtensionError, Travel
 from sb3_hlsl.extensions.diversity import effective_share
-from sb3_hlsl.extensions.travel import average_ranks
+from sb3_hlsl.extensions.travel import average_ranks, travel_distance, travel_rank
 
 
 def test_average_ranks_share_ties_and_ignore_scale() -> None:
@@ -58,12 +58,14 @@ def test_travel_changes_the_upper_levels_only_and_logs_what_the_selection_keeps(
 def test_travel_rejects_bad_fields_and_envs_without_a_position() -> None:
     with pytest.raises(ExtensionError, match=r"Travel.weight must be > 0"):
         Travel(-1.0)
-    with pytest.raises(ExtensionError, match=r"Travel.bottom_level must be a level >= 2"):
-        Travel(3.0, bottom_level=1)
-    with pytest.raises(ExtensionError, match=r"Travel.top_level must be None or a level >= 2"):
+    with pytest.raises(ExtensionError, match=r"Travel.bottom_level must be a level >= 1"):
+        Travel(3.0, bottom_level=0)
+    with pytest.raises(ExtensionError, match=r"Travel.top_level must be None or a level >= bottom_level=2"):
         Travel(3.0, top_level=1)
-    with pytest.raises(ExtensionError, match=r"Travel applies to no level: bottom_level=3 is above top_level=2"):
+    with pytest.raises(ExtensionError, match=r"Travel.top_level must be None or a level >= bottom_level=3"):
         Travel(3.0, bottom_level=3, top_level=2)
+    with pytest.raises(ExtensionError, match=r"Travel.primitive_steps must be None or >= 2 steps"):
+        Travel(3.0, bottom_level=1, primitive_steps=1)
     with pytest.raises(ExtensionError, match="Travel needs an env that declares where its position lives"):
         tiny_model("CartPole-v1", extensions=[Travel(3.0)])
 
@@ -88,3 +90,30 @@ def test_survivors_only_counts_travel_over_the_whole_horizon_and_a_fall_as_no_tr
     assert np.allclose(extension.selection_log_weights(model.trainer, 2, fallen, np.zeros(3)), 1.0)
     with pytest.raises(ExtensionError, match=r"Travel.survivors_only must be True or False"):
         Travel(3.0, survivors_only="yes")  # type: ignore[arg-type]
+
+
+def test_at_level_1_travel_ranks_each_primitive_held_from_reset_for_level_2s_horizon() -> None:
+    primitives_only = {"weight": 2.0, "bottom_level": 1, "top_level": 1}
+    model = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[Travel(**primitives_only)])
+    trainer, extension = model.trainer, model.trainer.extensions[0]
+    pairs = trainer._primitive_sets(trainer.schedule[0], trainer.grid, n_sets=1)[0]  # what level 1's selection scores
+    state = trainer.rng.bit_generator.state
+    steps_before = trainer.env_steps
+    probe = extension.primitive_probe(trainer, pairs)
+    # every scored code, held from reset for level 2's horizon (stopping at a fall), its steps counted
+    assert len(probe) == len(pairs) and probe.horizon == trainer.hierarchy.horizon(2)
+    assert torch.equal(probe.skills, pairs.skills) and probe.level == 1
+    assert trainer.env_steps - steps_before == probe.n_steps
+    assert len(set(probe.lengths.tolist())) > 1  # some codes fall before others: it is a real rollout
+    expected = 2.0 * travel_rank(travel_distance(probe, np.ones(len(probe), bool), [0]), np.ones(len(probe), bool))
+    trainer.rng.bit_generator.state = state  # the same env seed: the same (argmax) probe
+    out = extension.selection_log_weights(trainer, 1, pairs, np.zeros(len(pairs)))
+    assert np.allclose(out, expected) and out.max() == pytest.approx(2.0) and out.min() == pytest.approx(0.0)
+    assert extension.selection_log_weights(trainer, 2, pairs, np.zeros(len(pairs))).max() == 0.0  # level 1 alone
+
+    trainer = tiny_model(schedule=MULTI_ITERATION_SCHEDULE, extensions=[Travel(**primitives_only)]).trainer
+    records = [trainer.run_iteration() for _ in range(5)]
+    scalars = records[0].extension_scalars  # the one primitive selection (the phase's last iteration selects none)
+    assert scalars["travel/travel_after"] > scalars["travel/travel_before"] > 0.0
+    assert scalars["travel/effective_share_after"] < scalars["travel/effective_share_before"]
+    assert all(r.extension_scalars == {} for r in records[1:])  # level 2's selection is the paper's

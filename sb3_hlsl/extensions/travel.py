@@ -1,4 +1,4 @@
-"""A selection term that favours skills which travel, at levels >= 2 (not in the paper)."""
+"""A selection term that favours skills which travel (not in the paper)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from sb3_hlsl.extensions.base import ExtensionError, check_level_range, register_extension
+from sb3_hlsl.extensions.base import ExtensionError, is_int_at_least, register_extension
 from sb3_hlsl.extensions.diversity import BehaviourSelection, common_window, effective_share
+from sb3_hlsl.sampling.rollout import rollout
 
 if TYPE_CHECKING:
     from sb3_hlsl.sampling.data import TrajectoryBatch
@@ -98,6 +99,12 @@ class Travel(BehaviourSelection):
         that horizon (:func:`travel_distance`); a rollout that ends early counts as not moving. So
         the term also ranks every survivor above every faller, where the default span (the
         shortest candidate's) ignores what happens after the first fall.
+    :param primitive_steps: at level 1 (``bottom_level=1``): how many steps each scored primitive
+        code is held from reset to measure its travel (None: level 2's horizon, the span level 2
+        chains primitives over). Level 1's own data are pairs in states other skills reached, not
+        sequences, so there is no travel to read from them; this probe rollout is its own (its env
+        steps count in the run's). Held from reset, a primitive is a whole gait: the term then
+        favours the codes whose gait moves the body (with ``survivors_only``: and stays up).
     """
 
     name = "travel"
@@ -106,6 +113,7 @@ class Travel(BehaviourSelection):
     bottom_level: int = 2
     top_level: int | None = None
     survivors_only: bool = False
+    primitive_steps: int | None = None
     _travel: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -113,7 +121,14 @@ class Travel(BehaviourSelection):
         if isinstance(w, bool) or not isinstance(w, int | float) or not w > 0:
             raise ExtensionError(f"Travel.weight must be > 0, got {w!r}")
         self.weight = float(w)
-        check_level_range("Travel", self.bottom_level, self.top_level)
+        if not is_int_at_least(self.bottom_level, 1):
+            raise ExtensionError(f"Travel.bottom_level must be a level >= 1, got {self.bottom_level!r}")
+        if self.top_level is not None and not is_int_at_least(self.top_level, self.bottom_level):
+            raise ExtensionError(
+                f"Travel.top_level must be None or a level >= bottom_level={self.bottom_level}, got {self.top_level!r}"
+            )
+        if self.primitive_steps is not None and not is_int_at_least(self.primitive_steps, 2):
+            raise ExtensionError(f"Travel.primitive_steps must be None or >= 2 steps, got {self.primitive_steps!r}")
         if not isinstance(self.survivors_only, bool):
             raise ExtensionError(f"Travel.survivors_only must be True or False, got {self.survivors_only!r}")
 
@@ -126,11 +141,23 @@ class Travel(BehaviourSelection):
         candidates = np.isfinite(log_weights)  # (N,)
         if candidates.sum() < 2:
             return log_weights
+        if level == 1:
+            batch = self.primitive_probe(trainer, batch)
         travel = travel_distance(batch, candidates, dims, self.survivors_only)  # (N,)
         out = log_weights + self.weight * travel_rank(travel, candidates)
         self._shares = (effective_share(log_weights), effective_share(out))
         self._travel = (weighted_mean(travel, log_weights), weighted_mean(travel, out))
         return out
+
+    def primitive_probe(self, trainer: HLSLTrainer, pairs: TrajectoryBatch) -> TrajectoryBatch:
+        """Each scored primitive code of ``pairs`` held from reset for ``primitive_steps`` (argmax, stop at a fall)."""
+        if pairs.skills is None:
+            raise ValueError("level 1's scored pair sets carry no codes (TrajectoryBatch.skills)")
+        config = trainer.hierarchy.config  # level 2's horizon, also in a one-level hierarchy
+        steps = self.primitive_steps if self.primitive_steps is not None else config.n_chunks * config.chunk_length
+        probe, _ = rollout(trainer.hierarchy, 1, pairs.skills, trainer.env_batch(len(pairs)), n_steps=steps)
+        trainer.count_env_steps(probe.n_steps)
+        return probe
 
     def on_iteration_end(self, trainer: HLSLTrainer, phase: Phase, record: IterationRecord) -> None:
         super().on_iteration_end(trainer, phase, record)

@@ -345,6 +345,10 @@ class HLSLTrainer:
         env.seed(int(self.rng.integers(2**31)))
         return env
 
+    def env_batch(self, n: int) -> BatchEnv:
+        """``n`` env copies for an extension's measurement: the samplers' own batches, re-seeded from the run."""
+        return self._env(n)
+
     def _context(self, old: SkillHierarchy | None = None, code_pool: int | None = None) -> SamplingContext:
         """The samplers' shared context; ``code_pool``: the reference's grid-code pool (bug d), if not fixed."""
         return SamplingContext(
