@@ -117,3 +117,28 @@ def test_at_level_1_travel_ranks_each_primitive_held_from_reset_for_level_2s_hor
     assert scalars["travel/travel_after"] > scalars["travel/travel_before"] > 0.0
     assert scalars["travel/effective_share_after"] < scalars["travel/effective_share_before"]
     assert all(r.extension_scalars == {} for r in records[1:])  # level 2's selection is the paper's
+
+
+def test_survivor_ranks_spread_the_survivors_over_the_whole_scale_and_pin_every_faller_at_zero() -> None:
+    travel = [0.5, -2.0, 1.0, 30.0, 0.1, 0.0, 0.0]
+    lengths = [20, 20, 20, 10, 20, 5, 12]
+    tied = tiny_model(extensions=[Travel(2.0, survivors_only=True)]).trainer
+    ranked = tiny_model(extensions=[Travel(2.0, survivors_only=True, survivor_ranks=True)]).trainer
+    batch, zeros = _batch(travel, lengths), np.zeros(len(travel))
+    before = tied.extensions[0].selection_log_weights(tied, 2, batch, zeros)
+    out = ranked.extensions[0].selection_log_weights(ranked, 2, batch, zeros)
+    # tied: the three fallers share their mean rank, so they sit well above 0 and the survivors crowd the top
+    assert before[[3, 5, 6]] == pytest.approx([2.0 / 6] * 3)
+    assert before[[4, 0, 2, 1]] == pytest.approx([1.0, 4 / 3, 5 / 3, 2.0])
+    # ranked: every faller at 0; the 4 survivors at 1/4 .. 4/4 of the weight, in order of |travel|
+    assert out[[3, 5, 6]].tolist() == [0.0, 0.0, 0.0]
+    assert out[[4, 0, 2, 1]] == pytest.approx([0.5, 1.0, 1.5, 2.0])
+    # no survivor: the selection is left as it was
+    fallen = _batch([1.0, 2.0], [5, 8])
+    fallen.observations = torch.nn.functional.pad(fallen.observations, (0, 0, 0, 1))  # horizon 9: both fell
+    nobody = ranked.extensions[0].selection_log_weights(ranked, 2, fallen, np.zeros(2))
+    assert nobody.tolist() == [0.0, 0.0]
+    with pytest.raises(ExtensionError, match="set survivors_only=True too"):
+        Travel(2.0, survivor_ranks=True)
+    with pytest.raises(ExtensionError, match=r"Travel.survivor_ranks must be True or False"):
+        Travel(2.0, survivors_only=True, survivor_ranks=1)  # type: ignore[arg-type]

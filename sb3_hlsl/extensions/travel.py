@@ -57,6 +57,21 @@ def travel_rank(travel: np.ndarray, candidates: np.ndarray) -> np.ndarray:
     return rank
 
 
+def survivor_rank(travel: np.ndarray, candidates: np.ndarray, survived: np.ndarray) -> np.ndarray:
+    """(N,) 0 for every faller; the k surviving candidates ranked among themselves, 1/k (stillest) .. 1.
+
+    Where few candidates survive, :func:`travel_rank` gives the fallers (tied at no travel) their
+    mean rank and the survivors the top few ranks, so it weighs survival, hardly travel: with 10
+    survivors of 169 a faller gets 0.47, every survivor 0.95-1.0. Ranked among themselves, the
+    survivors spread over the whole scale, the stillest survivor barely above a faller.
+    """
+    keep = candidates & survived
+    rank = np.zeros(len(travel))
+    if keep.any():
+        rank[keep] = (average_ranks(travel[keep]) + 1.0) / keep.sum()
+    return rank
+
+
 def weighted_mean(values: np.ndarray, log_weights: np.ndarray) -> float:
     """The mean of ``values`` under the selection's weights ``exp(log_weights)`` (``-inf``: left out)."""
     keep = np.isfinite(log_weights)
@@ -99,6 +114,10 @@ class Travel(BehaviourSelection):
         that horizon (:func:`travel_distance`); a rollout that ends early counts as not moving. So
         the term also ranks every survivor above every faller, where the default span (the
         shortest candidate's) ignores what happens after the first fall.
+    :param survivor_ranks: with ``survivors_only``: rank the survivors among themselves
+        (:func:`survivor_rank`: every faller 0, the k survivors 1/k .. 1), so the term weighs how far
+        a survivor travels rather than that it survived; False: :func:`travel_rank` over every
+        candidate, the fallers tied at no travel.
     :param primitive_steps: at level 1 (``bottom_level=1``): how many steps each scored primitive
         code is held from reset to measure its travel (None: level 2's horizon, the span level 2
         chains primitives over). Level 1's own data are pairs in states other skills reached, not
@@ -113,6 +132,7 @@ class Travel(BehaviourSelection):
     bottom_level: int = 2
     top_level: int | None = None
     survivors_only: bool = False
+    survivor_ranks: bool = False
     primitive_steps: int | None = None
     _travel: tuple[float, float] | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -131,6 +151,12 @@ class Travel(BehaviourSelection):
             raise ExtensionError(f"Travel.primitive_steps must be None or >= 2 steps, got {self.primitive_steps!r}")
         if not isinstance(self.survivors_only, bool):
             raise ExtensionError(f"Travel.survivors_only must be True or False, got {self.survivors_only!r}")
+        if not isinstance(self.survivor_ranks, bool):
+            raise ExtensionError(f"Travel.survivor_ranks must be True or False, got {self.survivor_ranks!r}")
+        if self.survivor_ranks and not self.survivors_only:
+            raise ExtensionError(
+                "Travel.survivor_ranks ranks the skills that last the horizon: set survivors_only=True too"
+            )
 
     def selection_log_weights(
         self, trainer: HLSLTrainer, level: int, batch: TrajectoryBatch, log_weights: np.ndarray
@@ -144,7 +170,11 @@ class Travel(BehaviourSelection):
         if level == 1:
             batch = self.primitive_probe(trainer, batch)
         travel = travel_distance(batch, candidates, dims, self.survivors_only)  # (N,)
-        out = log_weights + self.weight * travel_rank(travel, candidates)
+        if self.survivor_ranks:
+            survived = (batch.lengths == batch.horizon).numpy()  # (N,)
+            out = log_weights + self.weight * survivor_rank(travel, candidates, survived)
+        else:
+            out = log_weights + self.weight * travel_rank(travel, candidates)
         self._shares = (effective_share(log_weights), effective_share(out))
         self._travel = (weighted_mean(travel, log_weights), weighted_mean(travel, out))
         return out
