@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/primitive_gaits.py runs/mujoco/hopper_held_seed{0,1,2}.zip --json out.json
+    python experiments/primitive_gaits.py runs/mujoco/hopper_held_seed{0,1,2}.zip --json out.json
 
 A primitive is a state-conditioned policy: held for many steps it is a whole gait. This holds every
 code of the model's own training grid (13 x 13 on Hopper) from reset for level 2's horizon (70
