@@ -100,7 +100,9 @@ class Travel(BehaviourSelection):
     level's skills all do the same). Measured on Hopper-v5 seeds 0-2 (docs/envs.md): level 2 learns
     to travel on two seeds, and level 3 then stands on none; with ``survivors_only`` at levels 2-3
     level 2 ends down on every seed, and at level 3 alone the survivors it ranks stand within
-    about 0.2 m of their start over 490 steps. Off by default.
+    about 0.2 m of their start over 490 steps; at level 1 alone fewer of the finished primitives
+    stay up when held (on two of three seeds under either ranking) and no level 3 stands. Off by
+    default.
 
     Logs per selection it applies to: ``effective_share_before`` / ``_after`` (as
     :class:`~sb3_hlsl.extensions.diversity.Diversity`) and ``travel_before`` / ``_after``, the mean
