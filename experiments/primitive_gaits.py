@@ -23,29 +23,25 @@ import numpy as np
 
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs import env_descriptor, make_batch_env
-from sb3_hlsl.sampling.rollout import rollout
+from sb3_hlsl.extensions.travel import hold_primitives, travel_distance
 
 
 def primitive_gaits(path: Path, steps: int | None, seed: int) -> dict[str, Any]:
     model = HLSL.load(path)
-    hierarchy, grid = model.hierarchy, model.trainer.grid
-    n_steps = steps if steps is not None else hierarchy.config.n_chunks * hierarchy.config.chunk_length
+    grid = model.trainer.grid
     if model.train_env_id is None:
         raise SystemExit(f"{path}: the model does not name the env it trained on; it cannot be probed here")
     env = make_batch_env(model.train_env_id, len(grid), seed=seed, time_limit=False)
     try:
-        dims = list(env_descriptor(env).behaviour_dims)
-        batch, _ = rollout(hierarchy, 1, grid, env, n_steps=n_steps)
+        dims = env_descriptor(env).behaviour_dims
+        batch = hold_primitives(model.hierarchy, grid, env, steps)
     finally:
         env.close()
     lengths = batch.lengths.numpy()
-    obs = batch.observations.numpy().astype(np.float64)  # (N, T, obs_dim)
-    last = obs[np.arange(len(lengths)), lengths - 1][:, dims]
-    travel = np.linalg.norm(last - obs[:, 0, dims], axis=-1)  # (N,)
-    survived = lengths == n_steps
-    moved = travel[survived]
+    survived = lengths == batch.horizon
+    moved = travel_distance(batch, survived, dims, survivors_only=True)[survived]  # over the whole hold
     return {
-        "model": str(path), "steps": n_steps, "n_codes": len(lengths),
+        "model": str(path), "steps": batch.horizon, "n_codes": len(lengths),
         "survival": float(survived.mean()), "median_length": float(np.median(lengths)),
         "survivor_travel_median": float(np.median(moved)) if moved.size else None,
         "survivor_travel_max": float(moved.max()) if moved.size else None,

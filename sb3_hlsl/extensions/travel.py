@@ -14,6 +14,10 @@ from sb3_hlsl.extensions.diversity import BehaviourSelection, common_window, eff
 from sb3_hlsl.sampling.rollout import rollout
 
 if TYPE_CHECKING:
+    from torch import Tensor
+
+    from sb3_hlsl.envs.base import BatchEnv
+    from sb3_hlsl.model.hierarchy import SkillHierarchy
     from sb3_hlsl.sampling.data import TrajectoryBatch
     from sb3_hlsl.training.records import IterationRecord
     from sb3_hlsl.training.schedule import Phase
@@ -70,6 +74,20 @@ def survivor_rank(travel: np.ndarray, candidates: np.ndarray, survived: np.ndarr
     if keep.any():
         rank[keep] = (average_ranks(travel[keep]) + 1.0) / keep.sum()
     return rank
+
+
+def hold_primitives(
+    hierarchy: SkillHierarchy, codes: Tensor, env: BatchEnv, steps: int | None = None
+) -> TrajectoryBatch:
+    """(B,) level-1 codes, each held from reset for ``steps`` (None: level 2's horizon), argmax, stopping at a fall.
+
+    Held, a primitive is a whole gait. Level 2's horizon is the span level 2 chains primitives over
+    (computed from the config, so that a one-level hierarchy has it too).
+    """
+    config = hierarchy.config
+    n_steps = steps if steps is not None else config.n_chunks * config.chunk_length
+    batch, _ = rollout(hierarchy, 1, codes, env, n_steps=n_steps)
+    return batch
 
 
 def weighted_mean(values: np.ndarray, log_weights: np.ndarray) -> float:
@@ -185,9 +203,7 @@ class Travel(BehaviourSelection):
         """Each scored primitive code of ``pairs`` held from reset for ``primitive_steps`` (argmax, stop at a fall)."""
         if pairs.skills is None:
             raise ValueError("level 1's scored pair sets carry no codes (TrajectoryBatch.skills)")
-        config = trainer.hierarchy.config  # level 2's horizon, also in a one-level hierarchy
-        steps = self.primitive_steps if self.primitive_steps is not None else config.n_chunks * config.chunk_length
-        probe, _ = rollout(trainer.hierarchy, 1, pairs.skills, trainer.env_batch(len(pairs)), n_steps=steps)
+        probe = hold_primitives(trainer.hierarchy, pairs.skills, trainer.env_batch(len(pairs)), self.primitive_steps)
         trainer.count_env_steps(probe.n_steps)
         return probe
 
