@@ -41,7 +41,7 @@ COLUMNS = ("n_eff", "n_eff_chance", "mu_var_0", "mu_var_1", "sigma_mean_0", "sig
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("models", nargs="+")
-    parser.add_argument("--env", default="CartPole-mod")
+    parser.add_argument("--env", default=None, help="the env id; default: the one each model says it trained on")
     parser.add_argument("--seed", type=int, default=0, help="seed of the reset states and folds")
     parser.add_argument("--latent-scale", type=float, default=None,
                         help="z = scale * action for the warm-up, still-grid and chained skills (default: "
@@ -52,11 +52,14 @@ def main() -> None:
     rows = []
     for path in args.models:
         model = HLSL.load(path)
+        env_id = args.env or model.train_env_id
+        if env_id is None:
+            raise SystemExit(f"{path} does not say which env it was trained on (an older save): pass --env ID")
         for level in range(1, model.n_levels + 1):
             started = time.perf_counter()
             scale = {} if args.latent_scale is None else {"latent_scale": args.latent_scale}
             config = ProbeConfig(seed=args.seed, **scale)
-            values = repertoire_metrics(model.hierarchy, level, args.env, config).to_dict()
+            values = repertoire_metrics(model.hierarchy, level, env_id, config).to_dict()
             values["seconds"] = time.perf_counter() - started
             rows.append({"model": path, **values, "level": level})
     print("| model | level | " + " | ".join(COLUMNS) + " | s |")

@@ -240,5 +240,8 @@ def test_bad_level_and_shapes_raise():
         model.encode(3, torch.zeros(1, 70, 4))
     with pytest.raises(ValueError, match="skills but the batch env has"):
         rollout(model, 2, torch.zeros(3, 2), BatchCartPoleMod(4, seed=0))
+    # a model of a 6-dimensional observation on CartPole-mod (4): one error naming both shapes and the fix
+    with pytest.raises(ValueError, match=r"observations have shape \(4,\).*trained on observations of shape \(6,\)"):
+        rollout(SkillHierarchy(6, 2, (1, 2, 3)), 2, torch.zeros(4, 2), BatchCartPoleMod(4, seed=0))
     with pytest.raises(ValueError, match="obs_indices"):
         SkillHierarchy(4, 2, (1, 7))

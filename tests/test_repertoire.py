@@ -291,3 +291,33 @@ def test_locomotion_features_read_travel_velocity_and_the_torsos_height():
     np.testing.assert_allclose(features[0], [0.9, 1.0, 1.0, 0.0, 1.25, 0.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(features[1, :3], [-1.0, -2.0, -2.0])
     np.testing.assert_allclose(features[1, 4:], [1.05, 0.05, 0.6])  # only the 6 valid steps count
+
+
+def test_locomotion_features_tell_sideways_walkers_apart_by_the_lateral_position():
+    # 2 skills x 20 starts on a plane: the same x and height, one walking +y, the other -y (noise per start)
+    rng = np.random.default_rng(0)
+    n, t = 40, 12
+    steps = np.arange(t, dtype=np.float64)[None, :]
+    x = 0.05 * steps + 0.01 * rng.standard_normal((n, 1))
+    x_dot = np.full((n, t), 0.5)
+    height = np.full((n, t), 0.6)
+    labels = np.repeat([0, 1], 20)
+    direction = np.where(labels == 0, 1.0, -1.0)[:, None]
+    y = direction * 0.1 * steps + 0.02 * rng.standard_normal((n, t))
+    lengths = np.full(n, t)
+    flat = repertoire_stats.locomotion_features(x, x_dot, height, lengths, horizon=t)
+    planar = repertoire_stats.locomotion_features(x, x_dot, height, lengths, horizon=t, lateral=y)
+    assert flat.shape == (n, 7) and planar.shape == (n, 11)
+    np.testing.assert_allclose(planar[:, :7], flat)
+    np.testing.assert_allclose(planar[0, 7], y[0, -1] - y[0, 0])  # the lateral travel
+    # the mean per-step displacement of the 12 valid steps: 11 differences, the last one repeated
+    d = np.diff(y[0])
+    np.testing.assert_allclose(planar[0, 8], (d.sum() + d[-1]) / t)
+    assert repertoire_stats.n_eff(flat, labels)[0] < 1.3  # x alone: one behaviour
+    assert repertoire_stats.n_eff(planar, labels)[0] > 1.9  # with y: two
+    short = repertoire_stats.locomotion_features(
+        x[:2], x_dot[:2], height[:2], np.array([1, 3]), horizon=t, lateral=y[:2]
+    )
+    assert short[0, 8] == 0.0 and np.isclose(short[1, 8], (y[1, 1] - y[1, 0] + 2 * (y[1, 2] - y[1, 1])) / 3)
+    with pytest.raises(ValueError, match="lateral and height"):
+        repertoire_stats.locomotion_features(x, x_dot, height, lengths, lateral=y[:, :5])

@@ -269,7 +269,12 @@ def behaviour_features(
 
 
 def locomotion_features(
-    x: np.ndarray, x_dot: np.ndarray, height: np.ndarray, lengths: np.ndarray, horizon: int | None = None
+    x: np.ndarray,
+    x_dot: np.ndarray,
+    height: np.ndarray,
+    lengths: np.ndarray,
+    horizon: int | None = None,
+    lateral: np.ndarray | None = None,
 ) -> np.ndarray:
     """Behaviour features of a legged or swimming body (MuJoCo): how it travels and how it carries itself.
 
@@ -277,7 +282,13 @@ def locomotion_features(
     x, the SD of that velocity), then the torso's mean height and its SD (upright, crouching,
     hopping) and ``length / horizon`` (when it falls). ``height`` is the descriptor's ``height_dim``.
 
-    :returns: (n_traj, 7) float64.
+    ``lateral``: the torso's second planar coordinate (y, for a body that moves on a plane: Ant,
+    Swimmer), or None. A skill that walks sideways differs from one that stands only there, so
+    its travel columns are appended too, on per-step displacements (the descriptor names no y
+    velocity; the features are standardised before they are classified, so the unit does not
+    matter).
+
+    :returns: (n_traj, 7) float64, (n_traj, 11) with ``lateral``.
     """
     height = _as_steps("height", height)
     travel = behaviour_features(x, x_dot, np.zeros_like(height), lengths, horizon)
@@ -285,7 +296,17 @@ def locomotion_features(
     lengths, valid = _steps(lengths, n, t_max)
     mean_h = np.where(valid, height, 0.0).sum(axis=1) / lengths
     sd_h = np.sqrt(np.where(valid, (height - mean_h[:, None]) ** 2, 0.0).sum(axis=1) / lengths)
-    return np.concatenate([travel[:, :4], mean_h[:, None], sd_h[:, None], travel[:, 7:8]], axis=1)
+    columns = [travel[:, :4], mean_h[:, None], sd_h[:, None], travel[:, 7:8]]
+    if lateral is not None:
+        y = _as_steps("lateral", lateral)
+        if y.shape != height.shape:
+            raise ValueError(f"lateral and height must have the same shape, got {y.shape} and {height.shape}")
+        # (N, T): y[t + 1] - y[t], the last valid step's taken from the step before it (0 for 1 step)
+        step = np.diff(y, axis=1, append=y[:, -1:])
+        rows = np.arange(n)
+        step[rows, lengths - 1] = np.where(lengths > 1, step[rows, np.maximum(lengths - 2, 0)], 0.0)
+        columns.append(behaviour_features(y, step, np.zeros_like(height), lengths, horizon)[:, :4])
+    return np.concatenate(columns, axis=1)
 
 
 def generic_features(observations: np.ndarray, lengths: np.ndarray, horizon: int) -> np.ndarray:

@@ -81,6 +81,12 @@ def rollout(
     b = skills.shape[0]
     if b != env.num_envs:
         raise ValueError(f"{b} skills but the batch env has {env.num_envs} copies; they must match")
+    env_shape = tuple(env.observation_space.shape or ())
+    if env_shape != (hierarchy.obs_dim,):
+        raise ValueError(
+            f"the env's observations have shape {env_shape}, but the model was trained on observations of shape "
+            f"({hierarchy.obs_dim},): measure or run a model on the env it was trained on (model.train_env_id)"
+        )
     step_codes = level == 1 and skills.dim() == 3
     if level == 1:
         t_max = skills.shape[1] if step_codes else (n_steps or hierarchy.horizon(1))
