@@ -29,10 +29,11 @@ from typing import Any
 
 import numpy as np
 import torch
+from skill_survival import rim_and_inner
 
 from sb3_hlsl import HLSL
 from sb3_hlsl.envs.batch import make_batch_env
-from sb3_hlsl.evaluation.repertoire import ProbeConfig
+from sb3_hlsl.evaluation.repertoire import ProbeConfig, probe_survival
 from sb3_hlsl.planning.expressivity import skill_expressivity
 from sb3_hlsl.sampling.rollout import rollout
 from sb3_hlsl.sampling.selection import latent_grid
@@ -99,9 +100,8 @@ def pick_stats(
 
 def survival_split(survived: np.ndarray, n_points: int) -> dict[str, float]:
     share = survived.mean(axis=1).reshape(n_points, n_points)
-    inner = share[1:-1, 1:-1]
-    rim = np.concatenate([share[0], share[-1], share[1:-1, 0], share[1:-1, -1]])
-    return {"survival": float(share.mean()), "inner": float(inner.mean()), "rim": float(rim.mean())}
+    rim, inner = rim_and_inner(share)
+    return {"survival": float(share.mean()), "inner": inner, "rim": rim}
 
 
 def measure(path: pathlib.Path, bounds: list[float | None], edge: float, config: ProbeConfig) -> dict[str, Any]:
@@ -116,7 +116,7 @@ def measure(path: pathlib.Path, bounds: list[float | None], edge: float, config:
     for bound in bounds:
         start = time.perf_counter()
         bound_level(model, LEVEL, bound)
-        survived_b, *_ = probe_rollouts(model, env_id, config)
+        survived_b, _ = probe_survival(model.hierarchy, LEVEL, env_id, config.n_points, config.n_starts, config.seed)
         expr = skill_expressivity(model, levels=[LEVEL], n_episodes=3, primitive_returns=primitive_returns)
         primitive_returns = {name: t["primitive_return"] for name, t in expr["tasks"].items()}
         row = {**survival_split(survived_b, config.n_points), **expr["levels"][str(LEVEL)],

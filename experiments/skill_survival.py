@@ -38,6 +38,12 @@ def skill_survival(path: pathlib.Path, level: int, config: ProbeConfig, env_id: 
     return survived.mean(axis=1).reshape(config.n_points, config.n_points)
 
 
+def rim_and_inner(share: np.ndarray) -> tuple[float, float]:
+    """The mean of a (n, n) per-code grid over its rim (the outer ring) and over its inside."""
+    rim = np.concatenate([share[0], share[-1], share[1:-1, 0], share[1:-1, -1]])
+    return float(rim.mean()), float(share[1:-1, 1:-1].mean())
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("models", nargs="+", type=pathlib.Path, help="run folders (their model.zip) or .zip files")
@@ -56,12 +62,10 @@ def main(argv: list[str] | None = None) -> None:
         if not zip_path.exists():
             raise SystemExit(f"{zip_path} does not exist: give a run folder with a model.zip, or a .zip")
         share = skill_survival(zip_path, args.level, config, args.env)
-        inner = share[1:-1, 1:-1]
-        rim = np.concatenate([share[0], share[-1], share[1:-1, 0], share[1:-1, -1]])
+        rim, inner = rim_and_inner(share)
         results[str(path)] = {"grid": share.round(4).tolist(), "mean": float(share.mean()),
-                              "inner": float(inner.mean()), "rim": float(rim.mean())}
-        print(f"{path}  level {args.level}: survival {share.mean():.0%} (inner {inner.mean():.0%}, "
-              f"rim {rim.mean():.0%})")
+                              "inner": inner, "rim": rim}
+        print(f"{path}  level {args.level}: survival {share.mean():.0%} (inner {inner:.0%}, rim {rim:.0%})")
         for row in share:
             print("    " + "  ".join(f"{x:4.0%}" for x in row))
     if args.json is not None:
