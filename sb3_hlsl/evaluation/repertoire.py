@@ -384,7 +384,7 @@ def repertoire_metrics(
         features = behaviour_features(x[probe_rows], x_dot[probe_rows], theta[probe_rows], p_len, horizon)
     elif x is not None and x_dot is not None and height is not None:
         lateral_dims = [d for d in facts.behaviour_dims if d != facts.position_dim]  # y, on a plane
-        lateral = _column(observations, lateral_dims[0])[probe_rows] if len(lateral_dims) == 1 else None
+        lateral = observations[probe_rows, :, lateral_dims[0]] if len(lateral_dims) == 1 else None
         features = locomotion_features(x[probe_rows], x_dot[probe_rows], height[probe_rows], p_len, horizon, lateral)
     else:
         features = generic_features(p_obs, p_len, horizon)
